@@ -1,0 +1,1 @@
+"""Co-simulation master on fmpy, MCAP logging, and the tools that consume the logs."""
