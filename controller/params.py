@@ -1,0 +1,107 @@
+"""Table 2 of the paper: the controllers' parameters, with units and descriptions.
+
+Readings (DESIGN §5): "I_4" in Table 2 is I_3; the nominal inertia Mbar = I; LND's "K_c3 = 30"
+is the gain of its disturbance observer (k_c2 in (C.4)). Each dataclass field carries
+``unit`` and ``description`` metadata, which the FMU builder turns into FMU parameters
+(a 3-tuple ``k0`` becomes ``k0[1]``, ``k0[2]``, ``k0[3]``).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass
+
+from plant.params import param
+
+Vec3 = tuple[float, float, float]
+
+_HALF_PI = math.pi / 2
+
+
+def _check_finite(obj: object) -> None:
+    for f in dataclasses.fields(obj):  # type: ignore[arg-type]
+        value = getattr(obj, f.name)
+        values = value if isinstance(value, tuple) else (value,)
+        for v in values:
+            if isinstance(v, (int, float)) and not math.isfinite(v):
+                raise ValueError(f"{type(obj).__name__}.{f.name}={value!r}: must be finite")
+        if isinstance(value, tuple) and len(value) != 3:
+            raise ValueError(f"{type(obj).__name__}.{f.name}={value!r}: expected 3 values")
+
+
+@dataclass(frozen=True)
+class PidParams:
+    """PID of Table 2: ``tau = -(Kp e + Ki int(e) dt + Kd de/dt)``, e = q - q_d."""
+
+    kp: Vec3 = param((700.0, 900.0, 500.0), "N.m/rad", "Proportional gains K_P (Table 2)")
+    ki: Vec3 = param((50.0, 10.0, 10.0), "N.m/(rad.s)", "Integral gains K_I (Table 2)")
+    kd: Vec3 = param((10.0, 10.0, 10.0), "N.m.s/rad", "Derivative gains K_D (Table 2)")
+
+    def __post_init__(self) -> None:
+        _check_finite(self)
+
+
+@dataclass(frozen=True)
+class LndParams:
+    """LND backstepping controller of Appendix C with Table 2's gains.
+
+    The network's inputs and centres are not given by the paper: we use one network per joint
+    over ``(q_i, dq_i, dr_i)`` (dr the virtual acceleration) on a grid of ``rbf_centres`` per
+    input.
+    """
+
+    mbar: Vec3 = param((1.0, 1.0, 1.0), "kg.m2", "Nominal inertia Mbar (diagonal; Table 2: I)")
+    kc0: Vec3 = param((10.0, 100.0, 10.0), "1/s", "Virtual-control gains K_c0 of (C.1)")
+    kc1: Vec3 = param((200.0, 100.0, 10.0), "1/s", "Control gains K_c1 of (C.2)")
+    kc2: Vec3 = param(
+        (30.0, 30.0, 30.0), "1/s", "Disturbance-observer gains of (C.4) (Table 2's K_c3)"
+    )
+    gamma: Vec3 = param((500.0, 500.0, 500.0), "", "Learning rates Gamma of (C.3)")
+    mu: Vec3 = param((0.002, 0.002, 0.002), "", "Leakage rates mu of (C.3)")
+    rbf_centres: int = param(5, "", "Gaussian centres per network input (grid)")
+    rbf_q_range: float = param(_HALF_PI, "rad", "Centres of q span [-range, range]")
+    rbf_dq_range: float = param(2 * math.pi, "rad/s", "Centres of dq span [-range, range]")
+    rbf_ddq_range: float = param(
+        40.0, "rad/s2", "Centres of the virtual acceleration dr span [-range, range]"
+    )
+    rbf_width_factor: float = param(1.0, "", "Gaussian width as a multiple of the spacing")
+
+    def __post_init__(self) -> None:
+        _check_finite(self)
+
+
+@dataclass(frozen=True)
+class NdlcParams:
+    """The paper's controller (NDLC), eqs (5)-(22), with Table 2's gains.
+
+    The RBF network of (5) has one network per joint over ``(q_i, dq_i, tau_c,i)`` with
+    ``rbf_centres`` Gaussians per input (paper: 9, so 729 nodes); the centre ranges are not in
+    the paper (DESIGN §5 default: ±pi/2 rad, ±2pi rad/s, ±150 N·m, width = spacing).
+    """
+
+    mbar: Vec3 = param((1.0, 1.0, 1.0), "kg.m2", "Nominal inertia Mbar (diagonal; Table 2: I)")
+    k0: Vec3 = param((100.0, 100.0, 10.0), "1/s", "Sliding-manifold gains K_0 of (9)")
+    k1: Vec3 = param((40.0, 100.0, 2.0), "1/s", "Driving gains K_1 of (14)")
+    p: Vec3 = param((1.0, 1.0, 1.0), "", "Driving offsets p >= 1 of (14)")
+    k2: Vec3 = param((0.1, 0.1, 0.1), "rad/s2", "Robust gains K_2 of (15), (20)")
+    k3: Vec3 = param((200.0, 200.0, 200.0), "rad/s3", "Observer robust gains K_3 of (21)")
+    eta1: Vec3 = param((10.0, 10.0, 10.0), "1/s", "Leakage rates eta_1 of (17), (22)")
+    eta2: Vec3 = param((10.0, 10.0, 10.0), "1/s", "Leakage rates eta_2 of (22)")
+    eps: Vec3 = param((200.0, 200.0, 200.0), "", "Excitation rates Xi (epsilon) of (17)-(22)")
+    beta: Vec3 = param((10.0, 10.0, 10.0), "", "Excitation rates B (beta) of (21)-(22)")
+    alpha: Vec3 = param((2.0, 2.0, 2.0), "1/s", "Disturbance-model rates alpha of (19), (21)")
+    q_min: Vec3 = param((-_HALF_PI,) * 3, "rad", "Lower joint limits of (2)")
+    q_max: Vec3 = param((_HALF_PI,) * 3, "rad", "Upper joint limits of (2)")
+    rbf_centres: int = param(9, "", "Gaussian centres per network input (9^3 = 729 nodes)")
+    rbf_q_range: float = param(_HALF_PI, "rad", "Centres of q span [-range, range]")
+    rbf_dq_range: float = param(2 * math.pi, "rad/s", "Centres of dq span [-range, range]")
+    rbf_tau_range: float = param(150.0, "N.m", "Centres of tau_c span [-range, range]")
+    rbf_width_factor: float = param(1.0, "", "Gaussian width as a multiple of the spacing")
+
+    def __post_init__(self) -> None:
+        _check_finite(self)
+        if any(v < 1.0 for v in self.p):
+            raise ValueError(f"NdlcParams.p={self.p!r}: (14) needs p_i >= 1")
+        if any(lo >= 0.0 or hi <= 0.0 for lo, hi in zip(self.q_min, self.q_max, strict=True)):
+            raise ValueError("NdlcParams: joint limits must satisfy q_min < 0 < q_max")
