@@ -1,0 +1,362 @@
+"""Build the five robocosim FMUs with pythonfmu, then make them real drop-in FMI 2.0 FMUs.
+
+pythonfmu 0.7.0 writes the archive; this module then
+
+- completes ``modelDescription.xml``: ``UnitDefinitions`` for every unit used, the output
+  dependencies (direct feedthrough or none, per FMU) and ``ModelStructure/InitialUnknowns``,
+  which pythonfmu omits, so that ``fmpy.validation.validate_fmu`` reports no problem;
+- replaces ``binaries/linux64/<id>.so`` by a loader shim compiled here with the system C
+  compiler (``fmus/native/pythonfmu_shim.c``; pythonfmu's own library is kept beside it as
+  ``<id>_pythonfmu.so``), so that a host that is not a Python process can load the FMU;
+- writes ``resources/robocosim_python.cfg``: the building interpreter's executable and shared
+  libpython, which the shim loads in such hosts (see the README, "Using the FMUs in another
+  tool"), and ``resources/robocosim_build.json``: the hash that decides whether a rebuild is due.
+
+The builder ships ``plant/``, ``controller/`` and the slave kit inside each FMU's resources.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import importlib
+import json
+import os
+import re
+import shutil
+import subprocess
+import sys
+import sysconfig
+import tempfile
+import zipfile
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+from xml.etree import ElementTree as ET
+
+REPO = Path(__file__).resolve().parent.parent
+FMUS_DIR = REPO / "fmus"
+SHIM_SOURCE = FMUS_DIR / "native" / "pythonfmu_shim.c"
+DEFAULT_OUT = Path("build") / "fmus"
+
+# FMU name -> slave script (module) in fmus/slaves/.
+FMU_SCRIPTS: dict[str, str] = {
+    "Robot3Dof": "robocosim_robot3dof",
+    "SineSource": "robocosim_sine_source",
+    "PidController": "robocosim_pid",
+    "LndController": "robocosim_lnd",
+    "NdlcController": "robocosim_ndlc",
+}
+# Packages shipped in every FMU's resources (the math, and the slave kit the scripts import).
+SHIPPED_PACKAGES = ("plant", "controller")
+SHIPPED_FMUS_FILES = ("__init__.py", "slavekit.py")
+BUILD_INFO = "resources/robocosim_build.json"
+PYTHON_CFG = "resources/robocosim_python.cfg"
+
+
+class BuildError(RuntimeError):
+    """The FMUs cannot be built on this machine (no C compiler, no Python headers, ...)."""
+
+
+@dataclass(frozen=True)
+class PythonRuntime:
+    """What an FMU needs to start the building interpreter in a non-Python host."""
+
+    executable: str  # sys.executable: for a venv, its bin/python (pyvenv.cfg is found from it)
+    libpython: str  # absolute path of the shared libpython, "" if the interpreter has none
+    version: str  # "3.11"
+    include_dirs: tuple[str, ...]  # Python.h and pyconfig.h, for compiling the shim
+
+    def config_text(self) -> str:
+        """The ``robocosim_python.cfg`` read by the shim (key=value lines)."""
+        return (
+            "# written by robocosim build: the Python a non-Python host starts for this FMU\n"
+            f"executable={self.executable}\nlibpython={self.libpython}\nversion={self.version}\n"
+        )
+
+
+def python_runtime() -> PythonRuntime:
+    """Describe the running interpreter (the one that builds, and later runs, the FMUs)."""
+    libdir = sysconfig.get_config_var("LIBDIR") or ""
+    candidates = [
+        sysconfig.get_config_var("INSTSONAME"),
+        sysconfig.get_config_var("LDLIBRARY"),
+        f"libpython{sysconfig.get_python_version()}.so.1.0",
+        f"libpython{sysconfig.get_python_version()}.so",
+    ]
+    libpython = ""
+    for name in candidates:
+        if name and name.endswith((".so", ".so.1.0")) and (Path(libdir) / name).is_file():
+            libpython = str(Path(libdir) / name)
+            break
+    paths = sysconfig.get_paths()
+    include_dirs = tuple(dict.fromkeys(p for p in (paths["include"], paths["platinclude"]) if p))
+    return PythonRuntime(
+        executable=sys.executable,
+        libpython=libpython,
+        version=sysconfig.get_python_version(),
+        include_dirs=include_dirs,
+    )
+
+
+# ---- sources and the rebuild decision ------------------------------------------------------
+def _source_files(name: str) -> list[Path]:
+    files: list[Path] = []
+    for package in SHIPPED_PACKAGES:
+        files += sorted(p for p in (REPO / package).rglob("*.py") if "__pycache__" not in p.parts)
+    files += [FMUS_DIR / f for f in SHIPPED_FMUS_FILES]
+    files += [FMUS_DIR / "slaves" / f"{FMU_SCRIPTS[name]}.py", Path(__file__).resolve()]
+    files.append(SHIM_SOURCE)
+    return files
+
+
+def source_hash(name: str, runtime: PythonRuntime) -> str:
+    """Hash of everything an FMU is made of: sources, builder, shim, pythonfmu, interpreter."""
+    import pythonfmu
+
+    digest = hashlib.sha256()
+    for path in _source_files(name):
+        digest.update(path.relative_to(REPO).as_posix().encode() + b"\0")
+        digest.update(path.read_bytes() + b"\0")
+    digest.update(f"pythonfmu={pythonfmu.__version__}\0".encode())
+    digest.update(runtime.config_text().encode())
+    return digest.hexdigest()
+
+
+def _built_hash(fmu: Path) -> str | None:
+    try:
+        with zipfile.ZipFile(fmu) as zf:
+            return json.loads(zf.read(BUILD_INFO))["source_hash"]
+    except (OSError, KeyError, ValueError, zipfile.BadZipFile):
+        return None
+
+
+# ---- the loader shim ---------------------------------------------------------------------
+def compile_shim(out: Path, runtime: PythonRuntime) -> Path:
+    """Compile ``pythonfmu_shim.c`` into the shared library ``out`` with the system C compiler."""
+    cc = os.environ.get("CC") or shutil.which("cc") or shutil.which("gcc")
+    if not cc:
+        raise BuildError("no C compiler found (cc or $CC): it is needed to build the FMU loader")
+    if not any((Path(d) / "Python.h").is_file() for d in runtime.include_dirs):
+        raise BuildError(
+            "Python.h of this interpreter was not found (install its development headers, "
+            "e.g. the python3-dev package): it is needed to build the FMU loader"
+        )
+    command = [
+        cc, "-shared", "-fPIC", "-O2", "-fvisibility=hidden",
+        *(f"-I{d}" for d in runtime.include_dirs),
+        str(SHIM_SOURCE), "-o", str(out), "-ldl", "-lpthread", "-Wl,-z,defs",
+    ]  # fmt: skip
+    result = subprocess.run(command, capture_output=True, text=True, check=False)
+    if result.returncode != 0:
+        raise BuildError(f"compiling the FMU loader failed:\n{result.stderr}")
+    return out
+
+
+# ---- modelDescription.xml ----------------------------------------------------------------
+_BASE_UNITS = {  # symbol -> SI base exponents (kg, m, s, rad)
+    "kg": {"kg": 1},
+    "m": {"m": 1},
+    "s": {"s": 1},
+    "rad": {"rad": 1},
+    "N": {"kg": 1, "m": 1, "s": -2},
+    "Hz": {"s": -1},
+    "1": {},
+}
+_FACTOR = re.compile(r"^([A-Za-z]+|1)(-?\d+)?$")
+
+
+def unit_exponents(unit: str) -> dict[str, int] | None:
+    """SI base exponents of a unit string such as ``N.m/(rad.s)`` or ``rad/s2``; None if unknown."""
+    numerator, _, denominator = unit.partition("/")
+    exponents: dict[str, int] = {}
+    for part, sign in ((numerator, 1), (denominator.strip("()"), -1)):
+        if not part:
+            continue
+        for factor in part.split("."):
+            match = _FACTOR.match(factor)
+            if not match or match.group(1) not in _BASE_UNITS:
+                return None
+            power = int(match.group(2) or 1) * sign
+            for base, exp in _BASE_UNITS[match.group(1)].items():
+                exponents[base] = exponents.get(base, 0) + exp * power
+    return {k: v for k, v in exponents.items() if v}
+
+
+def _unit_definitions(units: list[str]) -> ET.Element:
+    node = ET.Element("UnitDefinitions")
+    for unit in units:
+        element = ET.SubElement(node, "Unit", name=unit)
+        exponents = unit_exponents(unit)
+        if exponents is not None:
+            ET.SubElement(element, "BaseUnit", {k: str(v) for k, v in exponents.items()})
+    return node
+
+
+def fix_model_description(xml: bytes, feedthrough: dict[str, tuple[str, ...]]) -> bytes:
+    """Complete pythonfmu's model description (units, output dependencies, initial unknowns).
+
+    Parameters
+    ----------
+    xml
+        pythonfmu's ``modelDescription.xml``.
+    feedthrough
+        Output vector name -> input vector names it depends on directly; an output not listed
+        depends on every input.
+    """
+    root = ET.fromstring(xml)
+    variables = root.find("ModelVariables")
+    assert variables is not None
+    scalars = list(variables)
+    index = {sv.get("name"): i + 1 for i, sv in enumerate(scalars)}
+
+    units = sorted({
+        node.get("unit") for sv in scalars for node in sv if node.get("unit")
+    })  # fmt: skip
+    if units:
+        position = list(root).index(root.find("CoSimulation")) + 1
+        root.insert(position, _unit_definitions(units))  # type: ignore[arg-type]
+
+    inputs_of = {
+        name: [i for n, i in index.items() if n.split("[")[0] == name]
+        for name in {n.split("[")[0] for n in index}
+    }
+    structure = root.find("ModelStructure")
+    assert structure is not None
+    for child in list(structure):
+        structure.remove(child)
+    outputs = [sv for sv in scalars if sv.get("causality") == "output"]
+    if outputs:
+        node = ET.SubElement(structure, "Outputs")
+        for sv in outputs:
+            attrib = {"index": str(index[sv.get("name")])}
+            base = sv.get("name", "").split("[")[0]
+            if base in feedthrough:
+                deps = sorted(i for name in feedthrough[base] for i in inputs_of[name])
+                attrib["dependencies"] = " ".join(map(str, deps))
+                attrib["dependenciesKind"] = " ".join("dependent" for _ in deps)
+            ET.SubElement(node, "Unknown", attrib)
+        # Outputs are "calculated" in initialization mode, so all are initial unknowns; no
+        # dependencies attribute means "may depend on every known" (inputs and parameters).
+        initial = ET.SubElement(structure, "InitialUnknowns")
+        for sv in outputs:
+            ET.SubElement(initial, "Unknown", index=str(index[sv.get("name")]))
+    ET.indent(root)
+    return ET.tostring(root, encoding="UTF-8", xml_declaration=True)
+
+
+# ---- building ----------------------------------------------------------------------------
+def _stage_project(stage: Path) -> list[Path]:
+    ignore = shutil.ignore_patterns("__pycache__", "*.pyc")
+    files = []
+    for package in SHIPPED_PACKAGES:
+        shutil.copytree(REPO / package, stage / package, ignore=ignore)
+        files.append(stage / package)
+    (stage / "fmus").mkdir()
+    for name in SHIPPED_FMUS_FILES:
+        shutil.copy2(FMUS_DIR / name, stage / "fmus" / name)
+    files.append(stage / "fmus")
+    return files
+
+
+def _slave_class(name: str) -> type:
+    module = importlib.import_module(f"fmus.slaves.{FMU_SCRIPTS[name]}")
+    return getattr(module, name)
+
+
+def _run_pythonfmu(name: str, work: Path) -> Path:
+    from pythonfmu import FmuBuilder
+
+    script_dir = work / "script"
+    script_dir.mkdir()
+    script = script_dir / f"{FMU_SCRIPTS[name]}.py"
+    shutil.copy2(FMUS_DIR / "slaves" / script.name, script)
+    project = _stage_project(work / "project")
+    saved_path = list(sys.path)
+    try:
+        fmu = FmuBuilder.build_FMU(
+            script,
+            dest=work / "pythonfmu",
+            project_files=project,
+            canGetAndSetFMUstate=True,
+        )
+    finally:
+        # pythonfmu puts the script's folder on sys.path and imports it by its stem.
+        sys.path[:] = saved_path
+        sys.modules.pop(script.stem, None)
+    return Path(fmu)
+
+
+def _assemble(
+    name: str, raw: Path, shim: Path, runtime: PythonRuntime, digest: str, target: Path
+) -> None:
+    feedthrough = _slave_class(name).feedthrough()
+    tmp = target.with_name(f".{target.name}.tmp")
+    with zipfile.ZipFile(raw) as src, zipfile.ZipFile(tmp, "w", zipfile.ZIP_DEFLATED) as dst:
+        for item in src.infolist():
+            if item.filename.startswith("binaries/"):
+                continue  # replaced below; win64 is dropped: only linux64 is built and tested
+            data = src.read(item.filename)
+            if item.filename == "modelDescription.xml":
+                data = fix_model_description(data, feedthrough)
+            dst.writestr(item.filename, data)
+        pythonfmu_lib = src.read(f"binaries/linux64/{name}.so")
+        dst.writestr(f"binaries/linux64/{name}_pythonfmu.so", pythonfmu_lib)
+        dst.write(shim, f"binaries/linux64/{name}.so")
+        dst.writestr(PYTHON_CFG, runtime.config_text())
+        dst.writestr(BUILD_INFO, json.dumps({"source_hash": digest}, indent=1))
+    os.replace(tmp, target)
+
+
+def build_all(
+    out_dir: Path = DEFAULT_OUT,
+    force: bool = False,
+    on_progress: Callable[[str, str, Path], None] | None = None,
+) -> dict[str, Path]:
+    """Build the five FMUs into ``out_dir``, rebuilding only those whose sources changed.
+
+    Parameters
+    ----------
+    out_dir
+        Destination folder (created if needed).
+    force
+        Rebuild even if an up-to-date FMU is present.
+    on_progress
+        Called as ``on_progress(name, "built" | "up to date", path)`` for each FMU.
+
+    Returns
+    -------
+    dict
+        FMU name -> path of the ``.fmu`` file.
+
+    Raises
+    ------
+    BuildError
+        If the loader shim cannot be compiled (no C compiler or no Python headers).
+    """
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    runtime = python_runtime()
+    result: dict[str, Path] = {}
+    todo: list[tuple[str, str, Path]] = []
+    for name in FMU_SCRIPTS:
+        target = out_dir / f"{name}.fmu"
+        digest = source_hash(name, runtime)
+        result[name] = target
+        if not force and target.is_file() and _built_hash(target) == digest:
+            if on_progress:
+                on_progress(name, "up to date", target)
+        else:
+            todo.append((name, digest, target))
+    if not todo:
+        return result
+    with tempfile.TemporaryDirectory(prefix="robocosim-build-") as tmp:
+        work = Path(tmp)
+        shim = compile_shim(work / "loader.so", runtime)
+        for name, digest, target in todo:
+            fmu_work = work / name
+            fmu_work.mkdir()
+            raw = _run_pythonfmu(name, fmu_work)
+            _assemble(name, raw, shim, runtime, digest, target)
+            if on_progress:
+                on_progress(name, "built", target)
+    return result
