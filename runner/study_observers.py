@@ -1,0 +1,79 @@
+"""Observers for studies that need numbers, not logs: online Table 3 metrics and a bound check."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from runner.errors import RunError
+from runner.observers import Observer
+
+
+class DivergedError(RunError):
+    """The closed loop left the bounded region (the run is stopped early)."""
+
+
+class TrackingObserver(Observer):
+    """MA and RMS of ``e = plant.q - source.qd`` over a window; stops unbounded runs.
+
+    Parameters
+    ----------
+    plant, source
+        Instance names of the plant (output ``q``, ``dq``) and of the reference (output ``qd``).
+    window
+        ``(start, end)`` in seconds, both included.
+    max_angle, max_speed
+        The run is stopped as diverged when some ``|q|`` exceeds ``max_angle`` (rad) or some
+        ``|dq|`` exceeds ``max_speed`` (rad/s).
+    """
+
+    def __init__(
+        self,
+        plant: str,
+        source: str,
+        window: tuple[float, float],
+        max_angle: float = 2 * math.pi,
+        max_speed: float = 1e3,
+    ) -> None:
+        self.plant = plant
+        self.source = source
+        self.window_ns = (round(window[0] * 1e9), round(window[1] * 1e9))
+        self.max_angle = max_angle
+        self.max_speed = max_speed
+        self.ma = np.zeros(3)
+        self.sumsq = np.zeros(3)
+        self.samples = 0
+        self.max_abs_q = 0.0
+
+    def start(self, ex) -> None:
+        slots = ex.layout.slots
+        self.state = ex.state
+        self.iq = np.array([slots[self.plant][f"q[{j}]"] for j in (1, 2, 3)])
+        self.idq = np.array([slots[self.plant][f"dq[{j}]"] for j in (1, 2, 3)])
+        self.iqd = np.array([slots[self.source][f"qd[{j}]"] for j in (1, 2, 3)])
+        self.step(0, ex.t0_ns)
+
+    def step(self, k: int, t_ns: int) -> None:
+        s = self.state
+        q = s[self.iq]
+        aq = float(np.max(np.abs(q)))
+        if aq > self.max_abs_q:
+            self.max_abs_q = aq
+        if aq > self.max_angle or float(np.max(np.abs(s[self.idq]))) > self.max_speed:
+            raise DivergedError(
+                f"closed loop diverged at t = {t_ns / 1e9:.6g} s: |q| > {self.max_angle:.3g} rad"
+                f" or |dq| > {self.max_speed:.3g} rad/s"
+            )
+        if self.window_ns[0] <= t_ns <= self.window_ns[1]:
+            e = q - s[self.iqd]
+            np.maximum(self.ma, np.abs(e), out=self.ma)
+            self.sumsq += e * e
+            self.samples += 1
+
+    def metrics_deg(self) -> tuple[tuple[float, ...], tuple[float, ...]] | None:
+        """(MA, RMS) per joint in degrees, or None if no sample fell into the window."""
+        if not self.samples:
+            return None
+        rms = np.sqrt(self.sumsq / self.samples)
+        return tuple(np.degrees(self.ma).tolist()), tuple(np.degrees(rms).tolist())
