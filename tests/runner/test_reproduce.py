@@ -1,0 +1,56 @@
+"""End-to-end ``robocosim reproduce`` on a short horizon: six runs through the FMUs and master."""
+
+import csv
+import json
+import math
+
+import pytest
+
+from runner.cli import main
+
+
+@pytest.fixture(scope="module")
+def short_study(built_fmus, tmp_path_factory):
+    out = tmp_path_factory.mktemp("results")
+    runs = out / "runs"
+    fmu_dir = next(iter(built_fmus.values())).parent
+    code = main([
+        "reproduce", "--stop-time", "1", "--window", "0.5:1", "--out", str(out),
+        "--runs", str(runs), "--fmu-dir", str(fmu_dir), "--jobs", "2",
+    ])  # fmt: skip
+    return code, out, runs
+
+
+def test_reproduce_writes_every_result(short_study):
+    code, out, runs = short_study
+    assert code == 0
+    for name in ("table3.md", "table3.csv", "REPORT.md", "amplitude.md", "timing.md",
+                 "fig_errors_case1.png", "fig_outputs_case2.png",
+                 "fig_ndlc_estimates_case2.png", "fig_torques_case2.png"):  # fmt: skip
+        assert (out / name).stat().st_size > 0, name
+    assert len(list(runs.glob("*.mcap"))) == 6
+    report = (out / "REPORT.md").read_text()
+    assert "NDLC has the best RMS error" in report and "decreases over time" in report
+
+
+def test_table_matches_metrics_command_on_the_logs(short_study, capsys):
+    _, out, runs = short_study
+    with (out / "table3.csv").open() as fh:
+        rows = list(csv.DictReader(fh))
+    assert len(rows) == 2 * 3 * 3 * 2
+    cell = {(r["case"], r["controller"], r["metric"], r["joint"]): float(r["ours_deg"])
+            for r in rows}  # fmt: skip
+    capsys.readouterr()
+    assert main(["metrics", str(runs / "case2_ndlc.mcap"), "--window", "0.5:1", "--json"]) == 0
+    m = json.loads(capsys.readouterr().out)
+    for j in range(3):
+        assert m["rms_deg"][j] == cell[("2", "ndlc", "RMS", str(j + 1))]
+        assert m["ma_deg"][j] == cell[("2", "ndlc", "MA", str(j + 1))]
+        paper = float(next(r for r in rows if r["case"] == "2" and r["controller"] == "ndlc"
+                           and r["metric"] == "MA" and r["joint"] == str(j + 1))["paper_deg"])
+        assert math.isfinite(paper)
+
+
+def test_window_beyond_horizon_is_bad_input(tmp_path):
+    assert main(["reproduce", "--stop-time", "1", "--window", "80:90", "--out",
+                 str(tmp_path)]) == 2  # fmt: skip
