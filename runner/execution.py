@@ -130,8 +130,9 @@ class Layout:
     """Positions of every numeric input and output in the state vector.
 
     Per instance, slots are grouped so that each batched FMI transfer is one contiguous slice:
-    real outputs without feedthrough, real feedthrough outputs, other outputs, connected real
-    inputs, other inputs.
+    real outputs read right after ``doStep``, real outputs read at the instance's visit
+    (feedthrough), other outputs, connected real inputs, other inputs. ``feedthrough[name]``
+    lists the outputs read at the visit (all of them when every consumer is visited later).
     """
 
     def __init__(self, system: System) -> None:
@@ -139,10 +140,15 @@ class Layout:
         self.names: list[str] = []
         self.vars: list[tuple[str, Variable]] = []
         self.feedthrough: dict[str, set[str]] = {}
+        pos = {n: i for i, n in enumerate(system.order)}
         for name in system.order:
             spec = system.instances[name]
             iface = spec.fmu
             ft = feedthrough_outputs(iface, name, system.connections)
+            if ft and all(pos[c.dst] > pos[name] for c in system.connections if c.src == name):
+                # Every consumer is visited later: read all outputs at this instance's visit
+                # (one get instead of two; values are the same).
+                ft = {v.name for v in iface.variables.values() if v.causality == "output"}
             self.feedthrough[name] = ft
             connected = {c.dst_var.name for c in system.connections if c.dst == name}
             numeric = [v for v in iface.variables.values()
@@ -150,12 +156,13 @@ class Layout:
 
             def group(v: Variable, ft: set[str] = ft, connected: set[str] = connected) -> int:
                 if v.causality == "output":
+                    late = v.name in ft
                     if v.type == "Real":
-                        return 1 if v.name in ft else 0
-                    return 2
+                        return 1 if late else 0
+                    return 3 if late else 2
                 if v.type == "Real" and v.name in connected:
-                    return 3
-                return 4
+                    return 4
+                return 5
 
             ordered = sorted(numeric, key=group)  # stable: model order inside each group
             d: dict[str, int] = {}

@@ -1,0 +1,71 @@
+"""Fixtures of the runner tests: small third-party-style FMUs built once per session."""
+
+from __future__ import annotations
+
+import os
+import re
+import subprocess
+import sys
+import zipfile
+from pathlib import Path
+
+import pytest
+
+SOURCES = Path(__file__).parent / "fmu_sources"
+REPO = Path(__file__).resolve().parents[2]
+
+
+def patch_dependencies(fmu: Path, deps: dict[str, str]) -> None:
+    """Rewrite ``ModelStructure/Outputs`` entries to declare ``dependencies`` (pythonfmu omits
+    them, which means "depends on every input")."""
+    with zipfile.ZipFile(fmu) as zf:
+        members = {i.filename: zf.read(i) for i in zf.infolist()}
+    xml = members["modelDescription.xml"].decode()
+    names = re.findall(r'<ScalarVariable[^>]*name="([^"]+)"', xml)
+    for name, dep in deps.items():
+        index = names.index(name) + 1
+        xml = re.sub(rf'<Unknown index="{index}"\s*/>',
+                     f'<Unknown index="{index}" dependencies="{dep}"/>', xml)
+    members["modelDescription.xml"] = xml.encode()
+    with zipfile.ZipFile(fmu, "w", zipfile.ZIP_DEFLATED) as zf:
+        for name, data in members.items():
+            zf.writestr(name, data)
+
+
+@pytest.fixture(scope="session")
+def test_fmus(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
+    """``RcsDecay``, ``RcsRamp``, ``RcsGain``, ``RcsIntegrator``, ``RcsFaulty`` -> .fmu path."""
+    from pythonfmu.builder import FmuBuilder
+
+    out = tmp_path_factory.mktemp("test_fmus")
+    fmus = {}
+    for src in sorted(SOURCES.glob("rcs_*.py")):
+        path = Path(FmuBuilder.build_FMU(src, dest=out))
+        fmus[path.stem] = path
+    patch_dependencies(fmus["RcsIntegrator"], {"x": ""})
+    patch_dependencies(fmus["RcsFaulty"], {n: "" for n in
+                                          ("y", "q[1]", "q[2]", "q[3]", "limit_violation[1]")})
+    return fmus
+
+
+@pytest.fixture
+def scenario(tmp_path: Path, test_fmus: dict[str, Path]):
+    """``scenario(text) -> path``: write a scenario; ``{RcsDecay}`` etc. become FMU paths."""
+
+    def write(text: str, name: str = "scenario.toml") -> Path:
+        for k, v in test_fmus.items():
+            text = text.replace("{" + k + "}", str(v))
+        p = tmp_path / name
+        p.write_text(text)
+        return p
+
+    return write
+
+
+def cli(*args: str, cwd: Path | None = None, timeout: float = 120,
+        **popen: object) -> subprocess.CompletedProcess[str]:
+    """Run ``robocosim`` in a subprocess (the module, so no install is needed)."""
+    env = dict(os.environ)
+    env["PYTHONPATH"] = str(REPO) + os.pathsep + env.get("PYTHONPATH", "")
+    return subprocess.run([sys.executable, "-m", "runner.cli", *args], cwd=cwd, env=env,
+                          capture_output=True, text=True, timeout=timeout, check=False)
