@@ -15,8 +15,36 @@ Per joint i, at sample t_k (Mbar = diag(mbar)):
   - (eps s + beta k3 sgn(s)) xi`` (element-wise ``xi^2``; eta1, eta2 scalar per joint).
 - (21) ``ddelta_hat/dt = -alpha delta_hat - (eps/beta) s - k3 sgn(s)``.
 
-Weights and delta_hat start at zero. ``sgn`` is numpy's sign (sgn(0) = 0). Here the adaptive
-states are stepped by explicit Euler over [t_k, t_k + h] with the derivatives at t_k.
+Weights and delta_hat start at zero. ``sgn`` is the sign function (sgn(0) = 0). The adaptive
+states are stepped over [t_k, t_k + h] with s, xi and sgn(s) held at their t_k values.
+
+Discretization options (:class:`controller.params.NdlcParams`; the paper-literal setting is
+``NdlcParams.paper_literal()``: ``tau_c_filter = 0``, ``sgn_width = 0``,
+``leakage = "explicit"``):
+
+- ``tau_c_filter`` (network input of (5); **default 5 ms**). The network's tau_c input is
+  ``tau_f``, a first-order low-pass of tau_c, ``T dtau_f/dt = tau_c - tau_f``, discretized
+  exactly for a held input: ``tau_f <- tau_f + (1 - exp(-h/T)) (tau_c(t_k) - tau_f)``. With
+  ``T = 0`` it is the last sample's tau_c (paper-literal). Why: with the last sample's tau_c,
+  ``tau_c(k+1) = G tau_c(k) + ...`` with ``G = mbar dv_hat/dtau_c``, a one-step iteration that
+  diverges once ``G < -1``. The ``beta k3 sgn(s) xi`` term of (22) (2000 per second with Table 2,
+  independent of |s|) folds the sample-rate chattering of sgn(s) into the weights along the
+  tau_c input and drives G below -1 within 10-20 s at h = 0.1 ms (see
+  ``results/analysis/ndlc_stability.md``). With the filter the iteration has the multiplier
+  ``1 - g (1 - G)``, ``g = 1 - exp(-h/T)``, stable for ``G > 1 - 2/g`` (about -99 at
+  h = 0.1 ms, T = 5 ms). As T -> 0 the paper's law is recovered; in continuous time the filter
+  only delays the network's tau_c input by ~T (the algebraic loop of (5), (11) is well posed
+  for every G < 1, so the continuous law has no such limit).
+- ``sgn_width`` (the sgn of (20), (21), (22); default 0 = paper's sgn). When positive, sgn(s)
+  is replaced by ``tanh(s / sgn_width)``, a boundary layer (s in rad/s). A width >= 0.01 cures
+  case 1 at h = 0.1 ms but not case 2; not needed with the filter.
+- ``leakage`` (the linear leakage terms of (21), (22); default "explicit" = paper-literal
+  explicit Euler). "implicit" takes them by backward Euler,
+  ``w <- (w - h c xi) / (1 + h a xi^2)``, ``delta_hat <- (delta_hat + h f) / (1 + h alpha)``.
+  Their rates are at most eta1 + eta2 = 20 /s and alpha = 2 /s, so explicit Euler is already
+  stable by a factor of 1000 at any h <= 1 ms; the option changed nothing in our runs. Because
+  every input is held over the sample, sub-stepping the adaptation inside one sample would only
+  integrate these same linear terms more finely, so it is not offered separately.
 
 If the measured error leaves the open interval (e_lo, e_hi), (8) is undefined; the error is then
 clamped to just inside the violated bound (a fraction ``1e-9`` of it) so that the torque stays
@@ -24,6 +52,8 @@ finite, and ``limit_active`` reports it.
 """
 
 from __future__ import annotations
+
+import math
 
 import numpy as np
 
@@ -53,6 +83,7 @@ class NdlcController(SampledController):
         self._eta2 = np.array(p.eta2)
         self._eps = np.array(p.eps)
         self._bk3 = np.array(p.beta) * np.array(p.k3)
+        self._implicit = p.leakage == "implicit"
         self.reset()
 
     def reset(self) -> None:
@@ -83,6 +114,7 @@ class NdlcController(SampledController):
         xi = self.network.regressors(x)
         v_hat = np.einsum("ij,ij->i", self.weights, xi).tolist()
         k0, k1, pp, k2, mbar, dh = p.k0, p.k1, p.p, p.k2, p.mbar, self.delta_hat
+        width = p.sgn_width
         s = [0.0, 0.0, 0.0]
         sg = [0.0, 0.0, 0.0]
         sig = [0.0, 0.0, 0.0]
@@ -101,12 +133,12 @@ class NdlcController(SampledController):
             si = de + k0[i] * sigma  # (9)
             tau_mod = v_hat[i] + ddqd[i] - k0[i] * transform_rate(e, de, e_lo, e_hi, dqd[i])
             tau_dri = -k1[i] * si * (pp[i] + si * si)  # (14)
-            sgn = (si > 0.0) - (si < 0.0)
+            sgn = math.tanh(si / width) if width > 0.0 else float((si > 0.0) - (si < 0.0))
             cont = tau_mod + tau_dri + dh[i]
             tau[i] = mbar[i] * (cont - k2[i] * sgn)  # (11) with (12), (14), (20)
             tau_c[i] = mbar[i] * cont
             s[i] = si
-            sg[i] = float(sgn)
+            sg[i] = sgn
             sig[i] = sigma
         tau_t = (tau[0], tau[1], tau[2])
         self._cache = (xi, s, sg, tuple(tau_c))
@@ -122,22 +154,61 @@ class NdlcController(SampledController):
         p = self.params
         sv = np.array(s)
         sgv = np.array(sg)
-        # (22) by explicit Euler, W <- W - h (a xi^2 W + c xi), a and c per joint; written as
-        # W -= xi (a' xi W + c') with h folded into a', c' to keep the 2187-element passes few.
+        # (22), W' = -(a xi^2) W - c xi with a, c per joint, s and xi held over the step.
+        # explicit: W <- W - h (a xi^2 W + c xi), computed as W -= xi (a' xi W + c') with h
+        # folded into a', c' to keep the 2187-element passes few.
+        # implicit (backward Euler on the leakage): W <- (W - c' xi) / (1 + a' xi^2).
         a = (h * (self._eta1 * sv * sv / (1.0 + sv * sv) + self._eta2))[:, None]
         c = (h * (self._eps * sv + self._bk3 * sgv))[:, None]
-        t = xi * self.weights
-        t *= a
-        t += c
-        t *= xi
-        self.weights -= t
-        # (21) by explicit Euler
         dh = self.delta_hat
-        self.delta_hat = tuple(
-            dh[i] + h * (-p.alpha[i] * dh[i] - p.eps[i] / p.beta[i] * s[i] - p.k3[i] * sg[i])
-            for i in range(3)
-        )
-        self.tau_c_prev = tau_c
+        if self._implicit:
+            t = xi * xi
+            t *= a
+            t += 1.0
+            self.weights -= c * xi
+            self.weights /= t
+            # (21), leakage -alpha delta_hat by backward Euler
+            self.delta_hat = tuple(
+                (dh[i] - h * (p.eps[i] / p.beta[i] * s[i] + p.k3[i] * sg[i]))
+                / (1.0 + h * p.alpha[i])
+                for i in range(3)
+            )
+        else:
+            t = xi * self.weights
+            t *= a
+            t += c
+            t *= xi
+            self.weights -= t
+            # (21) by explicit Euler
+            self.delta_hat = tuple(
+                dh[i] + h * (-p.alpha[i] * dh[i] - p.eps[i] / p.beta[i] * s[i] - p.k3[i] * sg[i])
+                for i in range(3)
+            )
+        # The network's tau_c input: first-order low-pass, exact for a held input (ZOH);
+        # with tau_c_filter = 0 it is the last sample's tau_c (the paper-literal reading).
+        T = p.tau_c_filter
+        if T > 0.0:
+            g = -math.expm1(-h / T)
+            f = self.tau_c_prev
+            self.tau_c_prev = tuple(f[i] + g * (tau_c[i] - f[i]) for i in range(3))
+        else:
+            self.tau_c_prev = tau_c
+
+    def network_tau_slope(self) -> Vec3:
+        """Per joint, ``G = mbar dv_hat/dtau_c`` at the inputs of the last :meth:`compute`.
+
+        With the network's tau_c input taken from the previous sample, the map
+        tau_c(k) -> tau_c(k+1) has slope G: the one-step iteration diverges once ``G < -1``
+        (a diagnostic for analyses; not used by the control law).
+        """
+        net = self.network
+        d = self._x[:, :, None] - net.centres
+        g = np.exp(d * d * net._neg_half_inv_w2)
+        dg_tau = g[:, 2, :] * d[:, 2, :] * (2.0 * net._neg_half_inv_w2[:, 2, :])
+        xi01 = (g[:, 1, :, None] * g[:, 0, None, :]).reshape(3, -1)
+        dxi = (dg_tau[:, :, None] * xi01[:, None, :]).reshape(3, -1)
+        slope = np.einsum("ij,ij->i", self.weights, dxi) * np.array(self.params.mbar)
+        return (float(slope[0]), float(slope[1]), float(slope[2]))
 
     def diagnostics(self) -> dict[str, Vec3]:
         """Diagnostics: ``s`` (9), ``v_hat`` (5), ``delta_hat`` (21), ``sigma`` (8), ``tau_c``.

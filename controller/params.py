@@ -18,6 +18,8 @@ Vec3 = tuple[float, float, float]
 
 _HALF_PI = math.pi / 2
 
+LEAKAGE_MODES = ("explicit", "implicit")
+
 
 def _check_finite(obj: object) -> None:
     for f in dataclasses.fields(obj):  # type: ignore[arg-type]
@@ -78,6 +80,11 @@ class NdlcParams:
     The RBF network of (5) has one network per joint over ``(q_i, dq_i, tau_c,i)`` with
     ``rbf_centres`` Gaussians per input (paper: 9, so 729 nodes); the centre ranges are not in
     the paper (DESIGN §5 default: ±pi/2 rad, ±2pi rad/s, ±150 N·m, width = spacing).
+
+    Discretization (see :mod:`controller.ndlc`): the defaults ship a 5 ms low-pass on the
+    network's tau_c input (``tau_c_filter``), without which the controller diverges at
+    communication steps of 0.1 ms and above; the paper's sgn and explicit Euler are kept.
+    ``NdlcParams.paper_literal()`` is the paper-literal setting (``tau_c_filter = 0``).
     """
 
     mbar: Vec3 = param((1.0, 1.0, 1.0), "kg.m2", "Nominal inertia Mbar (diagonal; Table 2: I)")
@@ -98,9 +105,38 @@ class NdlcParams:
     rbf_dq_range: float = param(2 * math.pi, "rad/s", "Centres of dq span [-range, range]")
     rbf_tau_range: float = param(150.0, "N.m", "Centres of tau_c span [-range, range]")
     rbf_width_factor: float = param(1.0, "", "Gaussian width as a multiple of the spacing")
+    tau_c_filter: float = param(
+        0.005,
+        "s",
+        "Time constant of the low-pass on the tau_c fed to the network of (5); 0 = paper",
+    )
+    sgn_width: float = param(
+        0.0, "rad/s", "Boundary layer of sgn(s) in (20)-(22): tanh(s/width); 0 = paper's sgn"
+    )
+    leakage: str = param(
+        "explicit",
+        "",
+        "Integration of the leakage terms of (21), (22): explicit Euler (paper) or implicit",
+        choices=LEAKAGE_MODES,
+    )
+
+    @classmethod
+    def paper_literal(cls, **changes: object) -> NdlcParams:
+        """The paper-literal discretization: raw sgn, tau_c of the last sample, explicit Euler.
+
+        Table 2's gains with ``tau_c_filter = 0``, ``sgn_width = 0``, ``leakage = "explicit"``
+        (diverges at communication steps of 0.1 ms and above; see the module docstring of
+        :mod:`controller.ndlc`). ``changes`` override fields as in :func:`dataclasses.replace`.
+        """
+        base = {"tau_c_filter": 0.0, "sgn_width": 0.0, "leakage": "explicit"}
+        return cls(**{**base, **changes})  # type: ignore[arg-type]
 
     def __post_init__(self) -> None:
         _check_finite(self)
+        if self.tau_c_filter < 0.0 or self.sgn_width < 0.0:
+            raise ValueError("NdlcParams: tau_c_filter and sgn_width must be >= 0")
+        if self.leakage not in LEAKAGE_MODES:
+            raise ValueError(f"NdlcParams.leakage={self.leakage!r}: one of {LEAKAGE_MODES}")
         if any(v < 1.0 for v in self.p):
             raise ValueError(f"NdlcParams.p={self.p!r}: (14) needs p_i >= 1")
         if any(lo >= 0.0 or hi <= 0.0 for lo, hi in zip(self.q_min, self.q_max, strict=True)):
