@@ -63,6 +63,8 @@ def check(slave: Slave, call: str, status: int, t_ns: int | None) -> None:
         if slave.on_warning is not None:
             slave.on_warning(slave.name, call, status, t_ns)
         return
+    if status in (FMI_ERROR, FMI_FATAL) or not 0 <= status < len(STATUS_NAMES):
+        slave.failed = max(slave.failed, status if status == FMI_ERROR else FMI_FATAL)
     raise FmiError(slave.name, call, status, t_ns)
 
 
@@ -118,6 +120,9 @@ class Slave:
         self.component: Any = None
         self.instantiated = False
         self.initialized = False
+        #: worst error status seen: after Error only fmi2FreeInstance is allowed, after Fatal
+        #: nothing (FMI 2.0 section 2.1.3); 0 when none.
+        self.failed = 0
         self._callbacks: Any = None
         self._logger_ref: Any = None
         # filled by bind()
@@ -238,7 +243,7 @@ class Slave:
 
     def terminate(self) -> None:
         """fmi2Terminate (errors ignored: used on the way out)."""
-        if self.initialized and self.component is not None:
+        if self.initialized and self.component is not None and not self.failed:
             try:
                 self.fmu._functions["fmi2Terminate"](self.component)
             except Exception:
@@ -247,6 +252,11 @@ class Slave:
 
     def free(self) -> None:
         """fmi2FreeInstance and unload the library."""
+        if self.failed >= FMI_FATAL:
+            # Irreparably broken: calling it again, even to free it, is not allowed.
+            self.fmu = None
+            self.component = None
+            return
         if self.instantiated and self.component is not None:
             try:
                 self.fmu._functions["fmi2FreeInstance"](self.component)

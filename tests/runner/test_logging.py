@@ -1,0 +1,116 @@
+"""MCAP logs: valid JSON Schemas, every message valid, metadata, attachment, message paths."""
+
+from __future__ import annotations
+
+import json
+import re
+from pathlib import Path
+
+import jsonschema
+import numpy as np
+import pytest
+
+from runner.api import run
+from runner.log_reader import LogReader
+
+SYSTEM = """
+connections = ["r.y -> g.u"]
+[simulation]
+stop = 1.0
+step = 1e-3
+[instances.f]
+fmu = "{RcsFaulty}"
+[instances.f.parameters]
+limit_on = 0.3
+limit_off = 0.5
+[instances.g]
+fmu = "{RcsGain}"
+[instances.d]
+fmu = "{RcsDecay}"
+[instances.r]
+fmu = "{RcsRamp}"
+[logging]
+decimation = DEC
+"""
+
+
+def _resolve_path(reader: LogReader, path: str) -> list[object]:
+    """A Foxglove-style message path ``/topic.field[i]``: values over all messages."""
+    m = re.match(r"^(/[A-Za-z_]\w*)\.(\w+)(?:\[(\d+)\])?$", path)
+    assert m, path
+    topic, field, index = m.group(1), m.group(2), m.group(3)
+    out = []
+    for _t, msg in reader.messages(topic):
+        v = msg[field]
+        out.append(v[int(index)] if index is not None else v)
+    return out
+
+
+@pytest.mark.parametrize("writer_process", [True, False])
+def test_log_schema_metadata_attachment_paths(scenario, tmp_path: Path,
+                                              writer_process: bool) -> None:
+    text = SYSTEM.replace("DEC", "1")
+    path = scenario(text)
+    log = tmp_path / "out.mcap"
+    r = run(path, log=log, writer_process=writer_process)
+    assert r.ok, r.error
+    reader = LogReader(log)
+    assert not reader.recovered
+    assert reader.topics() == ["/d", "/events", "/f", "/g", "/r"]
+    n = 0
+    for topic in reader.topics():
+        schema = reader.schema(topic)
+        jsonschema.Draft7Validator.check_schema(schema)
+        assert schema["type"] == "object"
+        validator = jsonschema.Draft7Validator(schema)
+        for _t, msg in reader.messages(topic):
+            validator.validate(msg)
+            n += 1
+    assert n >= 4 * 1001
+    # every input and output of every instance, at every logged step
+    assert reader.fields("g") == ["u", "y"]
+    assert reader.fields("f") == ["y", "q", "limit_violation"]
+    t, u = reader.signal("g.u")
+    _, y = reader.signal("g.y")
+    assert len(t) == 1001 and np.array_equal(y, 2.0 * u)
+    # Foxglove-style paths resolve: /f.q[0] is q[1] = t, /f.q[2] is q[3] = 3t
+    q0 = np.asarray(_resolve_path(reader, "/f.q[0]"))
+    q2 = np.asarray(_resolve_path(reader, "/f.q[2]"))
+    assert np.allclose(q0, t) and np.allclose(q2, 3 * t)
+    _, q3 = reader.signal("f.q[3]")
+    assert np.array_equal(q3, q2)
+    # metadata and attachments
+    meta = reader.metadata()
+    run_md = meta["robocosim.run"]
+    assert run_md["step"] == "0.001" and run_md["algorithm"] == "gauss-seidel"
+    for key in ("fmpy_version", "robocosim_version", "decimation", "parameters", "guids"):
+        assert key in run_md
+    for inst in ("f", "g", "d", "r"):
+        md = meta[f"robocosim.fmu.{inst}"]
+        assert len(md["sha256"]) == 64 and md["guid"]
+    assert json.loads(meta["robocosim.run"]["parameters"])["f"]["limit_on"] == 0.3
+    assert meta["robocosim.result"]["status"] == "ok"
+    assert json.loads(meta["robocosim.scenario"]["resolved"])["simulation"]["step_ns"] == 1_000_000
+    att = reader.attachments()
+    assert att["scenario.toml"].decode() == path.read_text()
+    # joint-limit events: rising edge at 0.3 s, cleared at 0.5 s
+    evs = reader.events()
+    kinds = [(e["kind"], round(e["time"], 6)) for e in evs if e["kind"].startswith("limit")]
+    assert kinds == [("limit_violation", 0.3), ("limit_cleared", 0.5)]
+    assert r.limit_violations == 1
+    assert {e["kind"] for e in evs} >= {"started", "finished"}
+
+
+def test_decimation_and_time_grid(scenario, tmp_path: Path) -> None:
+    log = tmp_path / "dec.mcap"
+    r = run(scenario(SYSTEM.replace("DEC", "7")), log=log)
+    assert r.ok, r.error
+    t, _ = LogReader(log).signal("d.x")
+    ns = np.round(t * 1e9).astype(np.int64)
+    assert np.array_equal(ns, np.arange(0, 1001, 7) * 1_000_000)
+
+
+def test_no_log(scenario) -> None:
+    r = run(scenario(SYSTEM.replace("DEC", "1")), log=None)
+    assert r.ok and r.log_path is None
+    assert r.final["g"]["y"] == pytest.approx(2.0 * r.final["g"]["u"])
