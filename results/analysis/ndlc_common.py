@@ -106,7 +106,7 @@ def run_loop(
 
 def fmt_row(name: str, case: int, h: float, r: RunSummary) -> str:
     """One table row (markdown)."""
-    status = f"DIVERGED {r.t_end:6.2f} s" if r.diverged else f"ok {r.t_end:6.1f} s"
+    status = f"DIVERGED {r.t_end:.4g} s" if r.diverged else f"ok {r.t_end:6.1f} s"
     ma = "/".join(f"{v:.3g}" for v in r.ma)
     rms = "/".join(f"{v:.3g}" for v in r.rms)
     g = "/".join(f"{v:.2f}" for v in r.g_min)
