@@ -1,9 +1,9 @@
 """Largest stable communication step per controller over 90 s in both paper cases.
 
 For each controller and case, steps are tried from the largest down; the first step at which
-the run completes (``|dq| < 100 rad/s``, finite) and tracks (max |e| over the last 10 s below, default 20 deg,
-``--tol`` deg) is the largest stable step of that descending grid. Prints a markdown table with
-the Table 3 metrics (MA and RMS of e in deg over 80-90 s) of every run.
+the run completes (``|dq| < 100 rad/s``, finite) and tracks (max |e| over the last 10 s below
+``--tol`` deg, default 20) is the largest stable step of that descending grid. Prints a
+markdown table with the Table 3 metrics (MA and RMS of e in deg over 80-90 s) of every run.
 
 Usage (from the repository root; about 10-15 minutes on one core)::
 
@@ -35,7 +35,7 @@ STEPS = (1e-3, 5e-4, 4e-4, 3e-4, 2e-4, 1e-4, 5e-5)
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--stop", type=float, default=90.0, help="horizon (s)")
-    ap.add_argument("--tol", type=float, default=20.0, help="max |e| (deg) counted as bounded tracking")
+    ap.add_argument("--tol", type=float, default=20.0, help="max |e| (deg) of bounded tracking")
     ap.add_argument("--cases", type=int, nargs="+", default=[1, 2])
     ap.add_argument("--steps", type=float, nargs="+", default=list(STEPS))
     ap.add_argument("--controllers", nargs="+", default=list(CONTROLLERS), choices=CONTROLLERS)
