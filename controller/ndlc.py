@@ -79,11 +79,10 @@ class NdlcController(SampledController):
         ranges = np.array([p.rbf_q_range, p.rbf_dq_range, p.rbf_tau_range])
         self.network = GridRbf(-ranges, ranges, p.rbf_centres, 3, p.rbf_width_factor)
         self._x = np.empty((3, 3))
-        self._eta1 = np.array(p.eta1)
-        self._eta2 = np.array(p.eta2)
-        self._eps = np.array(p.eps)
-        self._bk3 = np.array(p.beta) * np.array(p.k3)
+        self._bk3 = tuple(b * k for b, k in zip(p.beta, p.k3, strict=True))
         self._implicit = p.leakage == "implicit"
+        self._gain_h = 0.0
+        self._gain = 0.0
         self.reset()
 
     def reset(self) -> None:
@@ -152,14 +151,16 @@ class NdlcController(SampledController):
     def _advance(self, h: float) -> None:
         xi, s, sg, tau_c = self._cache
         p = self.params
-        sv = np.array(s)
-        sgv = np.array(sg)
         # (22), W' = -(a xi^2) W - c xi with a, c per joint, s and xi held over the step.
         # explicit: W <- W - h (a xi^2 W + c xi), computed as W -= xi (a' xi W + c') with h
         # folded into a', c' to keep the 2187-element passes few.
         # implicit (backward Euler on the leakage): W <- (W - c' xi) / (1 + a' xi^2).
-        a = (h * (self._eta1 * sv * sv / (1.0 + sv * sv) + self._eta2))[:, None]
-        c = (h * (self._eps * sv + self._bk3 * sgv))[:, None]
+        # a', c' in plain floats: numpy on 3-vectors costs ~1 us per operation.
+        eta1, eta2, eps, bk3 = p.eta1, p.eta2, p.eps, self._bk3
+        a = np.array(
+            [[h * (eta1[i] * s[i] * s[i] / (1.0 + s[i] * s[i]) + eta2[i])] for i in range(3)]
+        )
+        c = np.array([[h * (eps[i] * s[i] + bk3[i] * sg[i])] for i in range(3)])
         dh = self.delta_hat
         if self._implicit:
             t = xi * xi
@@ -186,11 +187,17 @@ class NdlcController(SampledController):
             )
         # The network's tau_c input: first-order low-pass, exact for a held input (ZOH);
         # with tau_c_filter = 0 it is the last sample's tau_c (the paper-literal reading).
-        T = p.tau_c_filter
-        if T > 0.0:
-            g = -math.expm1(-h / T)
+        if p.tau_c_filter > 0.0:
+            if h != self._gain_h:
+                self._gain_h = h
+                self._gain = -math.expm1(-h / p.tau_c_filter)
+            g = self._gain
             f = self.tau_c_prev
-            self.tau_c_prev = tuple(f[i] + g * (tau_c[i] - f[i]) for i in range(3))
+            self.tau_c_prev = (
+                f[0] + g * (tau_c[0] - f[0]),
+                f[1] + g * (tau_c[1] - f[1]),
+                f[2] + g * (tau_c[2] - f[2]),
+            )
         else:
             self.tau_c_prev = tau_c
 

@@ -40,7 +40,7 @@ def _paper(**changes: object) -> NdlcParams:
 
 def _no_sgn_22() -> NdlcController:
     c = NdlcController(_paper())
-    c._bk3 = c._bk3 * 0.0  # drop beta k3 sgn(s) xi from (22) only; (20), (21) unchanged
+    c._bk3 = (0.0, 0.0, 0.0)  # drop beta k3 sgn(s) xi from (22) only; (20), (21) unchanged
     return c
 
 
