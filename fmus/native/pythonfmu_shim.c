@@ -128,8 +128,8 @@ REAL_FUNCTIONS(DECLARE_POINTER)
 /* pythonfmu keeps a static std::shared_ptr<PyState> whose only job is to start the interpreter
  * (already started here) and which it resets again from an __attribute__((destructor)) at
  * process exit, after the C++ runtime has already destroyed it: a double free that corrupts the
- * heap of every host at exit. Resetting it right after each instantiation (when it has done its
- * work) leaves nothing for that destructor to free. */
+ * heap at exit (seen as "free(): corrupted unsorted chunks" in a C host). Resetting it right
+ * after each instantiation, when it has done its work, leaves nothing for that destructor. */
 static void (*real_finalizePythonInterpreter)(void);
 
 static pthread_mutex_t load_lock = PTHREAD_MUTEX_INITIALIZER;
@@ -255,6 +255,60 @@ static int read_config(const char* resources, Config* cfg, char* err, size_t err
     if (env_lib && *env_lib) snprintf(cfg->libpython, sizeof cfg->libpython, "%s", env_lib);
     if (env_exe && *env_exe) snprintf(cfg->executable, sizeof cfg->executable, "%s", env_exe);
     return 0;
+}
+
+/* pythonfmu 0.7.0's findClass() (run by every fmi2Instantiate) calls Py_DECREF on the borrowed
+ * result of PyModule_GetDict(slave module): each instantiation steals one reference from the
+ * slave module's __dict__, which is then freed while the module still uses it (a segfault at
+ * the second instantiation in one process, or in a later garbage collection). Before each
+ * fmi2Instantiate the shim imports the slave module itself, as pythonfmu is about to
+ * (resources/ first on sys.path), and adds the one reference findClass() will take away. If
+ * pythonfmu then fails before that point, one reference leaks, which is harmless. */
+#define PYFN(name) __typeof__(&name) name##_fn = (__typeof__(&name))dlsym(RTLD_DEFAULT, #name)
+
+static void prepay_module_dict_reference(const char* resources)
+{
+    char path[4300], module[512] = "";
+    snprintf(path, sizeof path, "%s/slavemodule.txt", resources);
+    FILE* f = fopen(path, "r");
+    if (f == NULL) return;
+    if (fgets(module, sizeof module, f) == NULL) module[0] = '\0';
+    fclose(f);
+    strip_newline(module);
+    if (module[0] == '\0') return;
+
+    PYFN(PyGILState_Ensure);
+    PYFN(PyGILState_Release);
+    PYFN(PySys_GetObject);
+    PYFN(PyUnicode_FromString);
+    PYFN(PySequence_Contains);
+    PYFN(PyList_Insert);
+    PYFN(PyImport_ImportModule);
+    PYFN(PyModule_GetDict);
+    PYFN(PyErr_Clear);
+    PYFN(Py_IncRef);
+    PYFN(Py_DecRef);
+    if (!Py_IncRef_fn || !Py_DecRef_fn) return;
+    if (!PyGILState_Ensure_fn || !PyGILState_Release_fn || !PySys_GetObject_fn ||
+        !PyUnicode_FromString_fn || !PySequence_Contains_fn || !PyList_Insert_fn ||
+        !PyImport_ImportModule_fn || !PyModule_GetDict_fn || !PyErr_Clear_fn) {
+        return;
+    }
+    PyGILState_STATE gil = PyGILState_Ensure_fn();
+    PyObject* sys_path = PySys_GetObject_fn("path"); /* borrowed */
+    PyObject* entry = PyUnicode_FromString_fn(resources);
+    if (sys_path != NULL && entry != NULL && PySequence_Contains_fn(sys_path, entry) == 0) {
+        PyList_Insert_fn(sys_path, 0, entry);
+    }
+    if (entry != NULL) Py_DecRef_fn(entry);
+    PyObject* m = PyImport_ImportModule_fn(module);
+    if (m != NULL) {
+        PyObject* d = PyModule_GetDict_fn(m); /* borrowed */
+        if (d != NULL) Py_IncRef_fn(d);        /* the reference findClass() will drop */
+        Py_DecRef_fn(m);
+    }
+    PyErr_Clear_fn(); /* an import error is reported by pythonfmu itself */
+    PyGILState_Release_fn(gil);
 }
 
 /* ---- interpreter start-up (only when the host is not a Python process) ------------------- */
@@ -401,6 +455,7 @@ EXPORT fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType, 
     char uri[4300];
     snprintf(uri, sizeof uri, "file://%s", resources);
     pthread_mutex_lock(&load_lock);
+    prepay_module_dict_reference(resources);
     w->inner = real_fmi2Instantiate(instanceName, fmuType, guid, uri, &w->mine, visible, 1);
     real_finalizePythonInterpreter();
     pthread_mutex_unlock(&load_lock);
