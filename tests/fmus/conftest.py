@@ -51,6 +51,7 @@ class Instance:
         )
         self.slave.instantiate(callbacks=self._callbacks, loggingOn=logging)
         self.time = 0.0
+        self.freed = False
 
     def _on_log(self, env, instance, status, category, message) -> None:
         self.log.append(
@@ -93,7 +94,10 @@ class Instance:
         self.time += h
 
     def free(self) -> None:
-        """Terminate (if possible) and free the instance."""
+        """Terminate (if possible) and free the instance; a second call does nothing."""
+        if self.freed:
+            return
+        self.freed = True
         try:
             self.slave.terminate()
         except FMICallException:
