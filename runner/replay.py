@@ -159,7 +159,9 @@ def _requirements(log: LogStream, instance: str) -> tuple[Channel, dict[str, str
     chans = {c.instance: c for c in log.data_channels()}
     if instance not in chans:
         known = ", ".join(sorted(chans)) or "none"
-        raise InputError(f"{log.path}: no instance {instance!r} in this log (instances: {known})")
+        why = f"; {log.recovery.summary()}" if log.recovery.recovered else ""
+        raise InputError(f"{log.path}: no instance {instance!r} in this log (instances: {known})"
+                         + why)
     run = log.metadata.get("robocosim.run")
     rec = log.metadata.get(f"robocosim.fmu.{instance}")
     if run is None or rec is None:
