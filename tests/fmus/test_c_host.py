@@ -123,3 +123,19 @@ def test_c_host_imports_numpy_of_the_building_interpreter(
     numpy_dir = Path(numpy.__file__).resolve().parent
     assert loaded, "numpy's extension module was not loaded by the C host"
     assert all(numpy_dir in p.parents for p in loaded), (loaded, numpy_dir)
+
+
+def test_c_host_reports_a_missing_libpython(
+    host_binary: Path, unzipped_fmus: dict[str, Path], open_fmu, tmp_path: Path
+) -> None:
+    """ROBOCOSIM_LIBPYTHON overrides the recorded libpython; a bad one fails with a message."""
+    name = "PidController"
+    inst = open_fmu(name, "ref")
+    missing = tmp_path / "libpython-missing.so"
+    proc = subprocess.run(
+        ["/usr/bin/env", "-i", "PATH=/usr/bin:/bin", f"ROBOCOSIM_LIBPYTHON={missing}",
+         str(host_binary), str(unzipped_fmus[name]), name, inst.md.guid, "1", "1e-3"],
+        capture_output=True, text=True, timeout=60, check=False,
+    )  # fmt: skip
+    assert proc.returncode == 4  # fmi2Instantiate returned NULL
+    assert f"cannot load libpython {missing}" in proc.stderr

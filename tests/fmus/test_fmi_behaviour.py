@@ -172,3 +172,21 @@ def test_get_set_fmu_state_replays_identically(open_fmu, name: str) -> None:
     assert first == second
     assert first[0] != first[-1]  # the 100 steps changed the outputs
     assert not _error_messages(inst)
+
+
+def test_refused_step_is_fmi2error_with_a_message(open_fmu) -> None:
+    inst = open_fmu("Robot3Dof")
+    inst.initialize()
+    with pytest.raises(FMICallException) as info:
+        inst.slave.doStep(currentCommunicationPoint=0.0, communicationStepSize=-1e-3)
+    assert info.value.status == FMI2_ERROR
+    assert any("step size" in msg for msg in _error_messages(inst)), inst.log
+    inst.step(1e-3)  # still usable
+
+
+def test_warnings_and_errors_reach_the_host_even_with_logging_off(open_fmu) -> None:
+    inst = open_fmu("PidController", logging=False)
+    inst.initialize()
+    with pytest.raises(FMICallException):
+        inst.slave.setReal([inst.vr["q[1]"]], [math.nan])
+    assert any("'q[1]'" in msg for msg in _error_messages(inst))
