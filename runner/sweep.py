@@ -140,9 +140,9 @@ def run_case(case: CaseSpec) -> dict[str, Any]:
     Returns
     -------
     dict
-        ``status`` (``"ok"`` or ``"failed"``), ``error``, the metrics columns
-        (:data:`METRIC_COLUMNS`), ``samples``, ``t_end``, ``steps``, ``sim_wall_s`` (stepping
-        time), ``limit_violations`` and ``log``.
+        ``status`` (``"ok"``, ``"failed"``, or ``"interrupted"``: not saved), ``error``, the
+        metrics columns (:data:`METRIC_COLUMNS`), ``samples``, ``t_end``, ``steps``,
+        ``sim_wall_s`` (stepping time), ``limit_violations`` and ``log``.
     """
     from runner.api import load_scenario, run
 
@@ -195,8 +195,6 @@ def run_case(case: CaseSpec) -> dict[str, Any]:
             rec.update(status="failed", error="non-finite metrics")
         else:
             rec.update(metrics)
-    elif result.status == "interrupted":
-        rec["status"] = "failed"
     return rec
 
 
@@ -718,6 +716,8 @@ def _dispatch(
             except Exception as exc:  # the task itself failed (worker killed, ...)
                 rec = {"status": "failed", "error": f"{type(exc).__name__}: {exc}"}
             fut.release()
+            if rec.get("status") == "interrupted":  # Ctrl-C reached the case: not a result
+                continue
             row = case_record(case, rec)
             store.save(row)
             records[case.case_id] = row

@@ -20,6 +20,7 @@ from __future__ import annotations
 import atexit
 import os
 import pickle
+import signal
 import struct
 import subprocess
 import sys
@@ -158,6 +159,9 @@ def _stop_hosts() -> None:
 
 def _child_main() -> int:
     """The child's loop: read ``(case, runner)``, run, answer, until end of input."""
+    # Ctrl-C in a terminal reaches the whole process group: the sweep's client decides what
+    # an interruption means; this child just ends with its worker (end of input).
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
     proto = os.fdopen(os.dup(1), "wb")
     os.dup2(2, 1)  # prints (ours, an FMU's) go to stderr, never into the protocol
     sys.stdout = sys.stderr
