@@ -27,7 +27,8 @@ class RunSummary:
 
     ``t_end`` is the time reached (the divergence time if ``diverged``); ``ma``/``rms`` are the
     max-abs and RMS of e (deg) per joint over the last ``window`` seconds reached; ``g_min`` the
-    smallest G = mbar dv_hat/dtau_c seen per joint (NDLC only, else NaN).
+    smallest G = mbar dv_hat/dtau_c seen per joint (NDLC only, else NaN) and ``t_g1`` the first
+    time a joint's G fell below -1 (NaN if never).
     """
 
     diverged: bool
@@ -37,6 +38,7 @@ class RunSummary:
     g_min: np.ndarray
     tau_max: np.ndarray
     wall: float
+    t_g1: float = math.nan
 
 
 def run_loop(
@@ -65,6 +67,7 @@ def run_loop(
     has_slope = hasattr(controller, "network_tau_slope")
     diverged = False
     t = 0.0
+    t_g1 = math.nan
     w0 = time.perf_counter()
     for k in range(n + 1):
         t = k * h
@@ -78,7 +81,10 @@ def run_loop(
         if t >= t_w0 - 1e-12:
             err.append((q[0] - qd[0], q[1] - qd[1], q[2] - qd[2]))
         if has_slope and k % slope_every == 0:
-            g_min = np.minimum(g_min, controller.network_tau_slope())
+            g_now = controller.network_tau_slope()
+            g_min = np.minimum(g_min, g_now)
+            if min(g_now) < -1.0 and math.isnan(t_g1):
+                t_g1 = t
         tau_max = np.maximum(tau_max, np.abs(tau))
         if on_sample is not None:
             on_sample(k, t)
@@ -101,6 +107,7 @@ def run_loop(
         g_min=g_min,
         tau_max=tau_max,
         wall=wall,
+        t_g1=t_g1,
     )
 
 
@@ -112,11 +119,13 @@ def fmt_row(name: str, case: int, h: float, r: RunSummary) -> str:
     g = "/".join(f"{v:.2f}" for v in r.g_min)
     tm = "/".join(f"{v:.0f}" for v in r.tau_max)
     return (
-        f"| {name} | {case} | {h * 1e3:.3g} | {status} | {ma} | {rms} | {g} | {tm} | {r.wall:.0f} |"
+        f"| {name} | {case} | {h * 1e3:.3g} | {status} | {ma} | {rms} | {g} | {r.t_g1:.3g} |"
+        f" {tm} | {r.wall:.0f} |"
     )
 
 
 HEADER = (
     "| variant | case | h (ms) | outcome | MA e last window (deg) j1/j2/j3 | RMS e (deg) |"
-    " min G j1/j2/j3 | max abs tau (N.m) | wall (s) |\n|---|---|---|---|---|---|---|---|---|"
+    " min G j1/j2/j3 | first G < -1 (s) | max abs tau (N.m) | wall (s) |\n"
+    "|---|---|---|---|---|---|---|---|---|---|"
 )

@@ -20,8 +20,10 @@ from collections.abc import Callable
 
 from ndlc_common import HEADER, fmt_row, run_loop
 
+from controller.base import SampledController
+from controller.lnd import LndController
 from controller.ndlc import NdlcController
-from controller.params import NdlcParams
+from controller.params import LndParams, NdlcParams
 from plant.dynamics import mass_matrix
 from plant.params import RobotParams
 
@@ -44,12 +46,16 @@ def _no_sgn_22() -> NdlcController:
     return c
 
 
-def _mbar_true() -> NdlcController:
+def _m_diag() -> tuple[float, float, float]:
     m = mass_matrix((0.0, 0.0, 0.0), RobotParams())
-    return NdlcController(_paper(mbar=(m[0][0], m[1][1], m[2][2])))
+    return (m[0][0], m[1][1], m[2][2])
 
 
-VARIANTS: dict[str, tuple[str, Callable[[], NdlcController]]] = {
+def _mbar_true() -> NdlcController:
+    return NdlcController(_paper(mbar=_m_diag()))
+
+
+VARIANTS: dict[str, tuple[str, Callable[[], SampledController]]] = {
     "paper": ("paper-literal", lambda: NdlcController(_paper())),
     "no_sgn_22": ("(22) without beta k3 sgn(s) xi", _no_sgn_22),
     "tau_zero": ("network tau_c input = 0", lambda: _ZeroTauInput(_paper())),
@@ -65,6 +71,13 @@ VARIANTS: dict[str, tuple[str, Callable[[], NdlcController]]] = {
     ),
     "tau_range_75": ("tau_c centres +-75 N.m", lambda: NdlcController(_paper(rbf_tau_range=75.0))),
     "shipped": ("shipped defaults", lambda: NdlcController(NdlcParams())),
+    # the static-gain limit above ~0.3 ms: the same controllers with Mbar = diag M(q=0)
+    "shipped_mbar_true": (
+        "shipped defaults, Mbar = diag M(q=0)",
+        lambda: NdlcController(NdlcParams(mbar=_m_diag())),
+    ),
+    "lnd": ("LND (Table 2)", lambda: LndController()),
+    "lnd_mbar_true": ("LND, Mbar = diag M(q=0)", lambda: LndController(LndParams(mbar=_m_diag()))),
 }
 
 
