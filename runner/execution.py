@@ -127,7 +127,11 @@ class RunResult:
 
 
 class Layout:
-    """Positions of every numeric input and output in the state vector.
+    """Positions of the numeric inputs and outputs in the state vector.
+
+    Every input is there; an output only when it is needed: connected, logged, or monitored
+    (joint limits). Reading an output costs a call into the FMU's code, so without a log the
+    master reads only what the connections need.
 
     Per instance, slots are grouped so that each batched FMI transfer is one contiguous slice:
     real outputs read right after ``doStep``, real outputs read at the instance's visit
@@ -141,6 +145,16 @@ class Layout:
         self.vars: list[tuple[str, Variable]] = []
         self.feedthrough: dict[str, set[str]] = {}
         pos = {n: i for i, n in enumerate(system.order)}
+        needed: dict[str, set[str]] = {n: set() for n in system.order}
+        for c in system.connections:
+            needed[c.src].add(c.src_var.name)
+        for inst, v in system.limit_signals:
+            needed[inst].add(v.name)
+        if system.log.path is not None:
+            for inst, keys in system.log.fields.items():
+                for key in keys:
+                    needed[inst].update(v.name for v in system.instances[inst].fmu.lookup(key)
+                                        or [])
         for name in system.order:
             spec = system.instances[name]
             iface = spec.fmu
@@ -152,7 +166,8 @@ class Layout:
             self.feedthrough[name] = ft
             connected = {c.dst_var.name for c in system.connections if c.dst == name}
             numeric = [v for v in iface.variables.values()
-                       if v.causality in ("input", "output") and v.type in NUMERIC_TYPES]
+                       if v.type in NUMERIC_TYPES and (v.causality == "input" or (
+                           v.causality == "output" and v.name in needed[name]))]
 
             def group(v: Variable, ft: set[str] = ft, connected: set[str] = connected) -> int:
                 if v.causality == "output":

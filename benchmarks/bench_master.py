@@ -1,0 +1,236 @@
+"""Speed and memory of the co-simulation master on the NDLC closed loop at h = 50 µs.
+
+Run from the repository root: ``python benchmarks/bench_master.py [--steps 20000] [--memory]``.
+
+Variants, each measured in its own fresh process (same machine, same run):
+
+(a) the direct in-process loop (:func:`runner.direct.run_direct`, no FMI);
+(b) our master through the FMUs, without logging;
+(c) our master with full logging (every input and output of every instance, every step);
+(d) a naive master on fmpy's high-level ``FMU2Slave.setReal/getReal/doStep``, one call per
+    variable.
+
+Printed: µs per step of each and the ratios b/a, c/b, d/b (issue targets: b/a <= 1.5,
+c/b <= 1.25, d/b >= 2). ``--profile`` prints where (b)'s time goes. ``--memory`` also runs the
+case-1 NDLC scenario for 10 s and 90 s of simulated time with full logging and prints the peak
+resident memory of the master and of its log writer (target: 90 s within 10 % of 10 s and
+below 400 MB); this takes several minutes.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+REPO = Path(__file__).resolve().parents[1]
+SCENARIO = REPO / "scenarios" / "case1_ndlc.toml"
+H = 5e-5
+
+
+def _fmu_dir(arg: str | None) -> Path:
+    if arg:
+        return Path(arg)
+    sys.path.insert(0, str(REPO))
+    from fmus.builder import build_all
+
+    out = REPO / "build" / "fmus"
+    build_all(out)
+    return out
+
+
+def _scenario(fmu_dir: Path, steps: int):
+    from runner.api import load_scenario
+
+    sc = load_scenario(SCENARIO)
+    sc.fmu_dir = fmu_dir
+    sc.step = H
+    sc.stop = round(steps * H, 9)
+    return sc
+
+
+def variant_direct(steps: int, fmu_dir: Path) -> float:
+    from controller import NdlcController, paper_disturbance, paper_reference
+    from plant import RobotPlant
+    from runner.direct import run_direct
+
+    t0 = time.perf_counter()
+    run_direct(NdlcController(), RobotPlant(), paper_reference(1), paper_disturbance(1), H,
+               steps * H, record_every=steps)
+    return (time.perf_counter() - t0) / steps * 1e6
+
+
+def variant_master(steps: int, fmu_dir: Path, log: bool, profile: bool = False) -> float:
+    from runner.api import run
+
+    sc = _scenario(fmu_dir, steps)
+    with tempfile.TemporaryDirectory() as tmp:
+        path = Path(tmp) / "bench.mcap" if log else None
+        if profile:
+            import cProfile
+            import pstats
+
+            pr = cProfile.Profile()
+            pr.enable()
+            r = run(sc, log=path)
+            pr.disable()
+            pstats.Stats(pr, stream=sys.stderr).sort_stats("tottime").print_stats(15)
+        else:
+            r = run(sc, log=path)
+        if not r.ok:
+            raise SystemExit(r.error)
+        if log:  # include finishing the file: the writer must keep up
+            assert path is not None and path.stat().st_size > 0
+    return r.wall_time / r.steps * 1e6
+
+
+def variant_naive(steps: int, fmu_dir: Path) -> float:
+    """fmpy's high-level API, one setReal/getReal call per variable, Gauss-Seidel order."""
+    from fmpy import extract, read_model_description
+    from fmpy.fmi2 import FMU2Slave
+
+    system = _scenario(fmu_dir, steps).resolve()
+    slaves, vrs = {}, {}
+    for name in system.order:
+        spec = system.instances[name]
+        md = read_model_description(str(spec.fmu.path))
+        s = FMU2Slave(guid=md.guid, unzipDirectory=extract(str(spec.fmu.path)),
+                      modelIdentifier=md.coSimulation.modelIdentifier, instanceName=name)
+        s.instantiate()
+        s.setupExperiment(startTime=0.0)
+        for var, value in spec.start_values.items():
+            s.setReal([spec.fmu.variables[var].vr], [value])
+        s.enterInitializationMode()
+        s.exitInitializationMode()
+        slaves[name] = s
+        vrs[name] = {v.name: v.vr for v in spec.fmu.variables.values()}
+    values: dict[tuple[str, str], float] = {}
+    by_dst: dict[str, list] = {n: [] for n in system.order}
+    outputs: dict[str, list[str]] = {n: [] for n in system.order}
+    for c in system.connections:
+        by_dst[c.dst].append(c)
+        if c.src_var.name not in outputs[c.src]:
+            outputs[c.src].append(c.src_var.name)
+
+    def visit() -> None:
+        for name in system.order:
+            s = slaves[name]
+            for c in by_dst[name]:
+                s.setReal([vrs[name][c.dst_var.name]], [values[(c.src, c.src_var.name)]])
+            for out in outputs[name]:
+                values[(name, out)] = s.getReal([vrs[name][out]])[0]
+
+    for name in system.order:  # outputs at t0 (the plant's q feeds the controller first)
+        for out in outputs[name]:
+            values[(name, out)] = slaves[name].getReal([vrs[name][out]])[0]
+    visit()
+    t0 = time.perf_counter()
+    for k in range(steps):
+        t = k * 50_000 / 1e9
+        for s in slaves.values():
+            s.doStep(currentCommunicationPoint=t, communicationStepSize=H)
+        visit()
+    return (time.perf_counter() - t0) / steps * 1e6
+
+
+def _child(variant: str, steps: int, fmu_dir: str, profile: bool) -> None:
+    sys.path.insert(0, str(REPO))
+    import resource
+
+    fd = Path(fmu_dir)
+    fn = {
+        "direct": lambda: variant_direct(steps, fd),
+        "master": lambda: variant_master(steps, fd, log=False, profile=profile),
+        "logged": lambda: variant_master(steps, fd, log=True),
+        "naive": lambda: variant_naive(steps, fd),
+    }[variant]
+    us = fn()
+    rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+    print(json.dumps({"us": us, "rss_mb": rss}))
+
+
+def _run_child(variant: str, steps: int, fmu_dir: Path, profile: bool = False) -> dict:
+    cmd = [sys.executable, __file__, "--child", variant, "--steps", str(steps),
+           "--fmu-dir", str(fmu_dir)] + (["--profile"] if profile else [])
+    out = subprocess.run(cmd, capture_output=True, text=True, check=False)
+    if out.returncode != 0:
+        raise SystemExit(f"{variant} failed:\n{out.stderr}")
+    if profile:
+        sys.stderr.write(out.stderr)
+    return json.loads(out.stdout.strip().splitlines()[-1])
+
+
+def _peak_rss(stop: float, fmu_dir: Path) -> tuple[float, float, float]:
+    """Run the scenario via the CLI; poll the RSS of the master and its writer (MB)."""
+    import psutil
+
+    with tempfile.TemporaryDirectory() as tmp:
+        env = dict(os.environ)
+        env["PYTHONPATH"] = str(REPO) + os.pathsep + env.get("PYTHONPATH", "")
+        cmd = [sys.executable, "-m", "runner.cli", "run", str(SCENARIO), "--stop-time",
+               str(stop), "--fmu-dir", str(fmu_dir), "-o", str(Path(tmp) / "mem.mcap")]
+        t0 = time.perf_counter()
+        p = subprocess.Popen(cmd, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+        proc = psutil.Process(p.pid)
+        peak_master = peak_writer = 0.0
+        while p.poll() is None:
+            try:
+                peak_master = max(peak_master, proc.memory_info().rss / 2**20)
+                for c in proc.children():
+                    peak_writer = max(peak_writer, c.memory_info().rss / 2**20)
+            except psutil.Error:
+                pass
+            time.sleep(0.2)
+        _out, err = p.communicate()
+        if p.returncode != 0:
+            raise SystemExit(f"memory run failed: {err.decode()}")
+        return peak_master, peak_writer, time.perf_counter() - t0
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--steps", type=int, default=20_000)
+    ap.add_argument("--fmu-dir", help="folder with the built FMUs (default: build them)")
+    ap.add_argument("--profile", action="store_true", help="profile variant (b)")
+    ap.add_argument("--memory", action="store_true", help="also the 10 s / 90 s RSS runs")
+    ap.add_argument("--only", help="comma-separated subset of direct,master,logged,naive")
+    ap.add_argument("--child", help=argparse.SUPPRESS)
+    args = ap.parse_args()
+    if args.child:
+        _child(args.child, args.steps, args.fmu_dir, args.profile)
+        return
+    fmu_dir = _fmu_dir(args.fmu_dir)
+    names = {"direct": "(a) direct loop", "master": "(b) master, no logging",
+             "logged": "(c) master, full logging", "naive": "(d) naive fmpy per variable"}
+    chosen = args.only.split(",") if args.only else list(names)
+    res = {}
+    print(f"NDLC closed loop, h = 50 us, {args.steps} steps, each variant in a fresh process")
+    for v in chosen:
+        res[v] = _run_child(v, args.steps, fmu_dir, profile=args.profile and v == "master")
+        print(f"  {names[v]:32s} {res[v]['us']:8.1f} us/step   peak RSS {res[v]['rss_mb']:6.0f} MB",
+              flush=True)
+    us = {k: v["us"] for k, v in res.items()}
+    if "direct" in us and "master" in us:
+        print(f"  b/a = {us['master'] / us['direct']:.2f}   (target <= 1.5)")
+    if "logged" in us and "master" in us:
+        print(f"  c/b = {us['logged'] / us['master']:.2f}   (target <= 1.25)")
+    if "naive" in us and "master" in us:
+        print(f"  d/b = {us['naive'] / us['master']:.2f}   (target >= 2)")
+    if args.memory:
+        m10 = _peak_rss(10.0, fmu_dir)
+        print(f"  10 s run: master peak RSS {m10[0]:.0f} MB, writer {m10[1]:.0f} MB "
+              f"({m10[2]:.0f} s wall)", flush=True)
+        m90 = _peak_rss(90.0, fmu_dir)
+        print(f"  90 s run: master peak RSS {m90[0]:.0f} MB, writer {m90[1]:.0f} MB "
+              f"({m90[2]:.0f} s wall)")
+        print(f"  90 s / 10 s master peak RSS = {m90[0] / m10[0]:.3f}  (target <= 1.10, "
+              f"< 400 MB)")
+
+
+if __name__ == "__main__":
+    main()
