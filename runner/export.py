@@ -73,6 +73,19 @@ def iter_columns(log: LogStream, columns: list[Column], window: tuple[int, int] 
         yield t, out
 
 
+def csv_lines(t_ns: np.ndarray, values: np.ndarray) -> str:
+    """CSV rows ``time,v1,v2,...`` with every float as its ``repr`` (exact round trip).
+
+    The repr of a whole list of lists is one C call; turning its ``"[[a, b], [c, d]]"`` into
+    lines is two replaces, about 5x faster than joining ``repr`` per value.
+    """
+    if len(t_ns) == 0:
+        return ""
+    block = np.column_stack([t_ns / 1e9, values]).tolist()
+    text = repr(block)[2:-2]
+    return text.replace("], [", "\n").replace(", ", ",") + "\n"
+
+
 @dataclass
 class ExportResult:
     """What :func:`export` wrote."""
@@ -87,7 +100,7 @@ class ExportResult:
 
 def export(log_path: str | os.PathLike[str], fmt: str = "csv",
            signals: list[str] | None = None, window: str | None = None,
-           out: str | os.PathLike[str] | None = None, batch_rows: int = 65536) -> ExportResult:
+           out: str | os.PathLike[str] | None = None, batch_rows: int = 16384) -> ExportResult:
     """Write the selected signals of a log to ``out`` (default: the log's name + suffix).
 
     Parameters
@@ -113,7 +126,7 @@ def export(log_path: str | os.PathLike[str], fmt: str = "csv",
     if fmt not in FORMATS:
         raise InputError(f"--format {fmt!r}: expected one of {', '.join(FORMATS)}")
     win = parse_window(window)
-    log = open_log(log_path)
+    log = open_log(log_path, full=False)  # the export pass itself reports the recovery
     cols = select_columns(log, signals)
     if not cols:
         raise InputError(f"{log.path}: the log has no signals to export")
@@ -131,14 +144,10 @@ def export(log_path: str | os.PathLike[str], fmt: str = "csv",
             with open(tmp, "w", encoding="utf-8", newline="") as f:
                 f.write(",".join(f'"{n}"' for n in ["time", *names]) + "\n")
                 for t, vals in batches:
-                    times = (t / 1e9).tolist()
-                    lines = [",".join(map(repr, [ti, *row]))
-                             for ti, row in zip(times, vals.tolist(), strict=True)]
-                    f.write("\n".join(lines))
-                    f.write("\n")
+                    f.write(csv_lines(t, vals))
                     rows += len(t)
-                    t_first = times[0] if t_first is None else t_first
-                    t_last = times[-1]
+                    t_first = t[0] / 1e9 if t_first is None else t_first
+                    t_last = t[-1] / 1e9
         else:
             import pyarrow as pa
             import pyarrow.parquet as pq

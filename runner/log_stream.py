@@ -513,9 +513,13 @@ class LogStream:
             _layout_from_schema(ch)
         self.channels[cid] = ch
 
-    def _chunk_records(self, chunk: _Chunk, rec: Recovery
+    def _chunk_records(self, chunk: _Chunk, rec: Recovery, want: set[int] | None = None
                        ) -> list[tuple[int, int, bytes]] | None:
-        """Decompress and split a chunk: ``[(channel_id, log_time, data)]``; ``None`` if bad."""
+        """Decompress and split a chunk: ``[(channel_id, log_time, data)]``; ``None`` if bad.
+
+        With ``want``, only messages of those channel ids are returned (the chunk is still
+        checked whole).
+        """
         start, end, usize, crc, comp, off = chunk.header
         try:
             data = _decompress(comp, chunk.body[off:], usize)
@@ -536,7 +540,8 @@ class LogStream:
                     if length < _MSG.size:
                         raise ValueError("message record too short")
                     cid, _seq, log_time, _pub = unpack_msg(data, body_start)
-                    out.append((cid, log_time, data[body_start + _MSG.size: body_end]))
+                    if want is None or cid in want or cid not in self.channels:
+                        out.append((cid, log_time, data[body_start + _MSG.size: body_end]))
                 elif op == OP_SCHEMA:
                     self._schema(data[body_start:body_end])
                 elif op == OP_CHANNEL:
@@ -551,7 +556,8 @@ class LogStream:
         rec.chunks_ok += 1
         return out
 
-    def _records(self, rec: Recovery, window: tuple[int, int] | None = None
+    def _records(self, rec: Recovery, window: tuple[int, int] | None = None,
+                 want: Callable[[], set[int] | None] | None = None
                  ) -> Iterator[list[tuple[int, int, bytes]]]:
         """Yield the message list of each readable chunk (and of loose messages)."""
         for op, pos, body, header in self._walk(rec):
@@ -566,7 +572,8 @@ class LogStream:
             if window is not None and (end < window[0] or start > window[1]) \
                     and self._scanned:
                 continue  # outside the window (schemas and channels are known already)
-            msgs = self._chunk_records(_Chunk(start, end, pos, body, header), rec)
+            msgs = self._chunk_records(_Chunk(start, end, pos, body, header), rec,
+                                       want() if want is not None else None)
             if msgs is not None:
                 yield msgs
 
@@ -600,6 +607,23 @@ class LogStream:
         self.recovery = rec
         self.events = events
         self._scanned = True
+        if not self.channels and not self.metadata:
+            raise LogError(f"{self.path}: nothing recoverable ({rec.summary()})")
+        return self
+
+    def head(self) -> LogStream:
+        """A cheap open: metadata, attachments and channels from the start of the file only.
+
+        Reads up to the first chunk that decodes (where the writer registers its channels).
+        Counts, events, the end metadata and the recovery report come from a full pass:
+        :meth:`scan`, or the pass of :meth:`iter_blocks` (which sets :attr:`recovery`).
+        """
+        if self._scanned:
+            return self
+        rec = Recovery(size=self.size)
+        for _msgs in self._records(rec, want=lambda: set()):
+            if self.channels:
+                break
         if not self.channels and not self.metadata:
             raise LogError(f"{self.path}: nothing recoverable ({rec.summary()})")
         return self
@@ -648,6 +672,15 @@ class LogStream:
                 _layout_from_message(ch, first)
         ncol = len(ch.columns)
         try:
+            sizes = {n for _, n in ch.keys}
+            if len(sizes) == 1 and None not in sizes and objs:
+                # every field a vector of the same length: one conversion for the whole block,
+                # once the key order of every message is the schema's
+                names = tuple(k for k, _ in ch.keys)
+                if all(tuple(o) == names for o in objs):
+                    block = np.array([tuple(o.values()) for o in objs], dtype=np.float64)
+                    if block.shape == (len(objs), len(names), next(iter(sizes))):
+                        return np.ones(len(objs), dtype=bool), block.reshape(len(objs), ncol)
             parts = []
             for key, n in ch.keys:
                 arr = np.array([o[key] for o in objs], dtype=np.float64)
@@ -700,7 +733,13 @@ class LogStream:
         """
         rec = rec if rec is not None else Recovery(size=self.size)
         want = set(instances) if instances is not None else None
-        for msgs in self._records(rec, window):
+
+        def wanted_ids() -> set[int] | None:
+            if want is None:
+                return None
+            return {c.id for c in self.channels.values() if c.instance in want}
+
+        for msgs in self._records(rec, window, wanted_ids):
             groups: dict[int, tuple[list[int], list[bytes]]] = {}
             for cid, t, data in msgs:
                 g = groups.get(cid)
@@ -801,9 +840,10 @@ def parse_window(text: str | None) -> tuple[int, int] | None:
     return lo, hi
 
 
-def open_log(path: str | os.PathLike[str]) -> LogStream:
-    """Open and scan a log (the common first step of every command)."""
-    return LogStream(path).scan()
+def open_log(path: str | os.PathLike[str], full: bool = True) -> LogStream:
+    """Open a log: a full :meth:`LogStream.scan`, or only :meth:`LogStream.head`."""
+    log = LogStream(path)
+    return log.scan() if full else log.head()
 
 
 __all__ = ["Channel", "Column", "LogError", "LogStream", "Recovery", "open_log", "parse_window"]
