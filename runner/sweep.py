@@ -35,6 +35,7 @@ import os
 import socket
 import sys
 import time
+import uuid
 from collections.abc import Callable, Iterator
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -529,7 +530,7 @@ def dask_client(scheduler: str | None, workers: int | None) -> Iterator[Any]:
     """A Dask client on ``scheduler``, or on a LocalCluster started (and stopped) here.
 
     The LocalCluster has ``workers`` worker processes (default: the CPU count), one thread
-    each, no dashboard, and no memory-based pausing (a case's memory is its child's).
+    each, a dashboard on a free port, and no memory-based pausing (a case's memory is its child's).
     """
     from distributed import Client, LocalCluster
 
@@ -545,7 +546,7 @@ def dask_client(scheduler: str | None, workers: int | None) -> Iterator[Any]:
         n_workers=n,
         processes=True,
         threads_per_worker=1,
-        dashboard_address=None,
+        dashboard_address=":0",  # a free port: several sweeps may run on one machine
         memory_limit=0,
         silence_logs=40,
     )
@@ -627,6 +628,8 @@ def run_sweep(
         for c in cases
         if c.case_id not in records or (retry_failed and records[c.case_id].get("status") != "ok")
     ]
+    # Sample-major order: an interrupted study has as many samples of every grid point.
+    todo.sort(key=lambda c: (c.sample or 0, c.index))
     skipped = len(cases) - len(todo)
     recycle = spec.recycle_after if recycle_after is None else recycle_after
     ran = 0
@@ -700,9 +703,10 @@ def _dispatch(
     from distributed import as_completed
 
     futures = {}
+    token = uuid.uuid4().hex[:8]  # a cancelled task of an earlier run may still hold its key
     for c in todo:
         fut = client.submit(
-            execute_case, c, runner, recycle, key=f"robocosim-{c.case_id}", pure=False, retries=0
+            execute_case, c, runner, recycle, key=f"robocosim-{c.case_id}-{token}", retries=0
         )
         futures[fut] = c
     done = 0

@@ -12,7 +12,7 @@ are daemonic and may not have ``multiprocessing`` children.
 Protocol: length-prefixed pickles. The parent writes ``(case, runner)`` to the child's stdin;
 the child answers on a private copy of its original stdout (its fd 1 is redirected to stderr,
 so that FMU or library prints cannot corrupt the protocol). The child exits on end of input,
-so it never outlives its worker.
+and within a second of its worker's death, so it never outlives its worker.
 """
 
 from __future__ import annotations
@@ -25,6 +25,7 @@ import struct
 import subprocess
 import sys
 import threading
+import time
 from typing import IO, Any
 
 _HEADER = struct.Struct("<Q")
@@ -157,6 +158,19 @@ def _stop_hosts() -> None:
         host.stop()
 
 
+def _exit_with_parent(interval: float = 1.0) -> None:
+    """End this child within ``interval`` s of its worker's death (even mid-case)."""
+    parent = os.getppid()
+
+    def watch() -> None:
+        while True:
+            time.sleep(interval)
+            if os.getppid() != parent:
+                os._exit(1)
+
+    threading.Thread(target=watch, name="robocosim-parent-watch", daemon=True).start()
+
+
 def _child_main() -> int:
     """The child's loop: read ``(case, runner)``, run, answer, until end of input."""
     # Ctrl-C in a terminal reaches the whole process group: the sweep's client decides what
@@ -166,6 +180,7 @@ def _child_main() -> int:
     os.dup2(2, 1)  # prints (ours, an FMU's) go to stderr, never into the protocol
     sys.stdout = sys.stderr
     stdin = sys.stdin.buffer
+    _exit_with_parent()
     from runner.sweep import resolve_runner
 
     while True:

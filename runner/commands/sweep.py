@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import signal
 import sys
 from pathlib import Path
 
@@ -81,6 +82,9 @@ def run(args: argparse.Namespace) -> int:
             print(f"{c.case_id}  {params}")
         print(f"{len(cases)} cases; FMUs from {fmu_dir}; output would go to {out}")
         return 0
+    # A SIGTERM (a batch system's time limit, ``kill``) stops the sweep like Ctrl-C: finished
+    # cases are saved and the same command resumes.
+    signal.signal(signal.SIGTERM, _raise_interrupt)
     try:
         outcome = run_sweep(
             spec,
@@ -109,6 +113,10 @@ def run(args: argparse.Namespace) -> int:
             print(f"  ... and {len(failed) - 10} more (see results.csv)", file=sys.stderr)
         return 1
     return 0
+
+
+def _raise_interrupt(signum: int, frame: object) -> None:
+    raise KeyboardInterrupt
 
 
 def _build(fmu_dir: Path) -> None:
