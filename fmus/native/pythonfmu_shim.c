@@ -19,6 +19,10 @@
  *      exactly as when that executable runs. Then release the GIL for pythonfmu.
  *   3. dlopen() pythonfmu's real library and forward every fmi2 function to it.
  *
+ * Around each fmi2Instantiate it also works around two memory bugs of pythonfmu 0.7.0 that
+ * crash any host, Python or not (see prepay_module_dict_reference and
+ * real_finalizePythonInterpreter below).
+ *
  * Per instance it interposes the logger callback: pythonfmu only reports a Python exception,
  * as fmi2Fatal, and has no way for a slave to return fmi2Error or fmi2Warning. A slave logs a
  * message with status fmi2Error (or fmi2Warning) instead; the shim sees it during the call and

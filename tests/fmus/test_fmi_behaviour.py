@@ -190,3 +190,27 @@ def test_warnings_and_errors_reach_the_host_even_with_logging_off(open_fmu) -> N
     with pytest.raises(FMICallException):
         inst.slave.setReal([inst.vr["q[1]"]], [math.nan])
     assert any("'q[1]'" in msg for msg in _error_messages(inst))
+
+
+def test_string_parameter_with_choices(open_fmu) -> None:
+    md_names = {v.name: v for v in open_fmu("NdlcController", "probe").md.modelVariables}
+    leakage = md_names["leakage"]
+    assert leakage.type == "String" and leakage.start == "explicit"
+    bad = open_fmu("NdlcController", "bad")
+    bad.slave.setupExperiment(startTime=0.0)
+    bad.slave.enterInitializationMode()
+    with pytest.raises(FMICallException) as info:
+        bad.set_values({"leakage": "sideways"})
+    assert info.value.status == FMI2_ERROR
+    assert any("'leakage'" in msg and "explicit" in msg for msg in _error_messages(bad))
+    bad.slave.exitInitializationMode()
+    # a valid choice is accepted and changes the controller (implicit leakage: other weights)
+    explicit = open_fmu("NdlcController", "explicit")
+    implicit = open_fmu("NdlcController", "implicit")
+    explicit.initialize(**CONTROLLER_INPUTS)
+    implicit.initialize(**CONTROLLER_INPUTS, leakage="implicit")
+    assert not _error_messages(implicit)
+    for _ in range(20):
+        explicit.step(1e-4)
+        implicit.step(1e-4)
+    assert explicit.get_vector("tau") != implicit.get_vector("tau")
