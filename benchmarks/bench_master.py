@@ -51,6 +51,7 @@ def _scenario(fmu_dir: Path, steps: int):
     sc.fmu_dir = fmu_dir
     sc.step = H
     sc.stop = round(steps * H, 9)
+    sc.data.setdefault("logging", {})["decimation"] = 1  # full logging: every step
     return sc
 
 
@@ -173,7 +174,8 @@ def _peak_rss(stop: float, fmu_dir: Path) -> tuple[float, float, float]:
         env = dict(os.environ)
         env["PYTHONPATH"] = str(REPO) + os.pathsep + env.get("PYTHONPATH", "")
         cmd = [sys.executable, "-m", "runner.cli", "run", str(SCENARIO), "--stop-time",
-               str(stop), "--fmu-dir", str(fmu_dir), "-o", str(Path(tmp) / "mem.mcap")]
+               str(stop), "--fmu-dir", str(fmu_dir), "--decimation", "1",
+               "-o", str(Path(tmp) / "mem.mcap")]
         t0 = time.perf_counter()
         p = subprocess.Popen(cmd, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
         proc = psutil.Process(p.pid)
