@@ -20,8 +20,10 @@ Output folder::
     OUT/results.csv, OUT/results.parquet
 
 Resume: a case whose record exists in ``OUT/cases`` is not run again (``retry_failed``
-re-runs the failed ones). Case ids carry a hash of the case's scenario, overrides, horizon,
-step and window, so editing the sweep file re-runs exactly the cases that changed.
+re-runs the failed ones). Case ids carry a hash of the case's base scenario (path and text),
+overrides, horizon, step and window, so editing the sweep file or a scenario re-runs exactly
+the cases that changed. The FMUs are not part of the hash: after rebuilding them, use a new
+output folder.
 """
 
 from __future__ import annotations

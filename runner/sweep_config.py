@@ -228,6 +228,8 @@ class SweepSpec:
         index = 0
         grid_values = [p.values for p in grid]
         for scen in self.scenarios:
+            # A changed base scenario changes its cases' ids (resume re-runs them).
+            scen_hash = hashlib.sha256(Path(scen).read_bytes()).hexdigest()
             for gp, combo in enumerate(itertools.product(*grid_values)):
                 for s in range(n_samples):
                     params: dict[str, Any] = {}
@@ -250,6 +252,7 @@ class SweepSpec:
                         window = (max(0.0, stop - DEFAULT_WINDOW_LENGTH), stop)
                     payload = {
                         "scenario": str(scen),
+                        "scenario_sha256": scen_hash,
                         "overrides": overrides,
                         "stop": stop,
                         "step": step,

@@ -1,0 +1,137 @@
+"""Sweep benchmarks: speedup of 2 Dask workers over 1, and worker memory over many cases.
+
+Run from the repository root (builds the FMUs into build/fmus if needed)::
+
+    python benchmarks/bench_sweep.py                 # both parts
+    python benchmarks/bench_sweep.py --no-endurance  # speedup only
+
+1. Speedup: the same 8 PID cases (case 2, 3 s at h = 1 ms, masses +-20 %) on a LocalCluster of
+   1 worker, then of 2 workers (one thread each); wall time from submission to the last
+   result, the cluster's start excluded. Needs two idle cores to reach 2x.
+2. Endurance: 200 short cases (0.05 s) through one worker, first run in the worker process
+   itself (``recycle_after = 0``), then in a child process recycled every 50 cases (the
+   default); prints the resident memory of the process that ran the cases after case 10 and
+   after case 200.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+import tempfile
+import time
+from pathlib import Path
+from typing import Any
+
+REPO = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(REPO))
+
+from runner.sweep import run_sweep  # noqa: E402
+from runner.sweep_config import SweepSpec, parse_sweep  # noqa: E402
+
+SCENARIO = REPO / "scenarios" / "case2_pid.toml"
+
+
+def make_spec(folder: Path, samples: int, stop: float, recycle_after: int) -> SweepSpec:
+    """A PID sweep over ``samples`` random plants (masses +-20 %) at h = 1 ms."""
+    data: dict[str, Any] = {
+        "sweep": {
+            "scenario": str(SCENARIO),
+            "samples": samples,
+            "seed": 11,
+            "stop": stop,
+            "step": 1e-3,
+            "window": [stop / 2, stop],
+            "decimation": 10,
+            "recycle_after": recycle_after,
+        },
+        "parameter": [{"name": "plant.masses", "distribution": "uniform", "relative": 0.2}],
+    }
+    return parse_sweep(data, folder / "bench.toml")
+
+
+def timed_sweep(spec: SweepSpec, out: Path, workers: int, fmu_dir: Path) -> tuple[float, Any]:
+    """Run ``spec`` on a fresh LocalCluster of ``workers``; wall time without cluster start."""
+    from distributed import Client, LocalCluster
+
+    cluster = LocalCluster(
+        n_workers=workers, processes=True, threads_per_worker=1, dashboard_address=":0",
+        silence_logs=40,
+    )  # fmt: skip
+    client = Client(cluster)
+    try:
+        client.wait_for_workers(workers)
+        t0 = time.perf_counter()
+        outcome = run_sweep(spec, out, client=client, fmu_dir=fmu_dir, progress=False)
+        return time.perf_counter() - t0, outcome
+    finally:
+        client.close()
+        cluster.close()
+
+
+def load_note() -> str:
+    """The 1-minute load average and core count (is the machine idle?)."""
+    one, _, _ = os.getloadavg()
+    return f"load average {one:.2f} on {os.cpu_count()} cores"
+
+
+def speedup(fmu_dir: Path, tmp: Path, cases: int, stop: float) -> float:
+    """Print and return the wall-time ratio of 1 worker over 2 workers."""
+    print(f"speedup: {cases} cases (PID case 2, {stop:g} s at h = 1 ms); {load_note()}")
+    times = {}
+    for workers in (1, 2):
+        spec = make_spec(tmp, cases, stop, recycle_after=50)
+        wall, outcome = timed_sweep(spec, tmp / f"speed{workers}", workers, fmu_dir)
+        assert outcome.ok == cases, [r.get("error") for r in outcome.records.values()]
+        case_wall = sum(r["wall_s"] for r in outcome.records.values())
+        times[workers] = wall
+        print(f"  {workers} worker(s): {wall:7.2f} s wall, {case_wall / cases:5.2f} s per case")
+    ratio = times[1] / times[2]
+    print(f"  speedup 2 workers vs 1: {ratio:.2f}x (target >= 1.8x); {load_note()}")
+    return ratio
+
+
+def endurance(fmu_dir: Path, tmp: Path, cases: int) -> None:
+    """Print the RSS of the case-running process after case 10 and after the last case."""
+    print(f"endurance: {cases} cases (0.05 s each) through one worker; {load_note()}")
+    for recycle in (0, 50):
+        spec = make_spec(tmp, cases, 0.05, recycle_after=recycle)
+        wall, outcome = timed_sweep(spec, tmp / f"endurance{recycle}", 1, fmu_dir)
+        rows = list(outcome.records.values())  # completion order (a fresh output folder)
+        assert outcome.ok == cases, [r.get("error") for r in rows if r["status"] != "ok"][:3]
+        rss10, rss_end = rows[9]["rss_mb"], rows[-1]["rss_mb"]
+        peak = max(r["rss_mb"] for r in rows)
+        where = "the worker process" if recycle == 0 else f"a child recycled every {recycle}"
+        pids = len({r["pid"] for r in rows})
+        print(
+            f"  in {where}: RSS after case 10 {rss10:.1f} MiB, after case {cases} "
+            f"{rss_end:.1f} MiB (peak {peak:.1f} MiB, {pids} process(es), {wall:.1f} s)"
+        )
+
+
+def main() -> int:
+    """Run the benchmarks; exit status 1 if the speedup is below 1.8x."""
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--cases", type=int, default=8, help="cases of the speedup run")
+    ap.add_argument("--stop", type=float, default=3.0, help="horizon of a speedup case (s)")
+    ap.add_argument("--endurance-cases", type=int, default=200)
+    ap.add_argument("--no-speedup", action="store_true")
+    ap.add_argument("--no-endurance", action="store_true")
+    args = ap.parse_args()
+    from fmus.builder import build_all
+
+    fmu_dir = (REPO / "build" / "fmus").resolve()
+    build_all(fmu_dir)
+    ok = True
+    with tempfile.TemporaryDirectory(prefix="robocosim-bench-sweep-") as t:
+        tmp = Path(t)
+        if not args.no_speedup:
+            ok = speedup(fmu_dir, tmp, args.cases, args.stop) >= 1.8
+        if not args.no_endurance:
+            endurance(fmu_dir, tmp, args.endurance_cases)
+    return 0 if ok else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())
