@@ -99,7 +99,10 @@ def _claims(
     if d is not None:
         trend = _trend_rms(d, t_end)
         if len(trend) >= 2:
-            first, last = trend[0][2], trend[-1][2]
+            # Skip the first window when there are enough: it holds the start-up transient,
+            # and the claim is about learning, not about leaving the initial condition.
+            first = trend[1][2] if len(trend) >= 3 else trend[0][2]
+            last = trend[-1][2]
             dec = [last[j] < first[j] for j in range(3)]
             verdict = "confirmed" if all(dec) else ("partly confirmed" if any(dec) else
                                                     "not confirmed")  # fmt: skip
@@ -107,8 +110,8 @@ def _claims(
                 f"[{a:g}, {b:g}] s: " + "/".join(_f(v, 2) for v in r) for a, b, r in trend
             )
             lines.append(
-                f"- **NDLC error decreases over time in case 2**: {verdict} (RMS deg, joints "
-                f"1/2/3, per window: {rows})."
+                f"- **NDLC error decreases over time in case 2**: {verdict}, comparing the "
+                f"second window with the last (RMS deg, joints 1/2/3, per window: {rows})."
             )
     return lines
 

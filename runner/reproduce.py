@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import json
 import math
+import multiprocessing
 import os
 import platform
 import time
@@ -131,7 +132,10 @@ def run_many(
                 on_done(out[-1], i + 1, len(jobs))
         return out
     results: dict[int, RunOutcome] = {}
-    with ProcessPoolExecutor(max_workers=workers) as pool:
+    # spawn, not fork: the parent holds threads (log writers, fmpy) whose locks a fork would copy
+    # in a locked state, deadlocking the workers.
+    ctx = multiprocessing.get_context("spawn")
+    with ProcessPoolExecutor(max_workers=workers, mp_context=ctx) as pool:
         futs = {pool.submit(run_one, **kw): i for i, kw in enumerate(jobs)}
         for n, fut in enumerate(as_completed(futs), start=1):
             results[futs[fut]] = fut.result()
