@@ -115,6 +115,14 @@ def plot_estimates(run: RunData, path: Path) -> Path:
                 label="v̂_c + δ̂ (network + observer)")  # fmt: skip
         ax.set_ylabel(f"v{j + 1} (rad/s²)")
         ax.grid(alpha=0.3)
+        # The start-up transient of v is orders of magnitude larger than what the networks
+        # learn afterwards; scale the axis to the rest of the run.
+        settled = t > t[0] + 0.05 * (t[-1] - t[0])
+        if settled.any():
+            vals = np.concatenate([v[settled, j], vh[settled, j]])
+            lo, hi = np.percentile(vals, [0.5, 99.5])
+            pad = 0.15 * (hi - lo) + 1e-9
+            ax.set_ylim(lo - pad, hi + pad)
     axes[0].set_title(f"Case {run.case}: NDLC learning of the lumped dynamics v of (3)")
     axes[0].legend(loc="upper right", fontsize=8)
     axes[-1].set_xlabel("time t (s)")
