@@ -20,7 +20,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from runner.errors import InputError
+from runner.errors import InputError, RunError
 from runner.metrics import PAPER_WINDOW, TrackingMetrics, tracking_metrics
 from runner.paper import CASES, CONTROLLERS
 
@@ -188,7 +188,7 @@ def reproduce(
 
     Returns a summary dict (also written as ``out_dir/summary.json``).
     """
-    from fmus.builder import build_all
+    from fmus.builder import BuildError, build_all
     from runner import report
 
     workers = jobs or os.cpu_count() or 1
@@ -199,7 +199,10 @@ def reproduce(
         )
     out_dir.mkdir(parents=True, exist_ok=True)
     runs_dir.mkdir(parents=True, exist_ok=True)
-    built = build_all(fmu_dir)
+    try:
+        built = build_all(fmu_dir)
+    except BuildError as exc:
+        raise RunError(f"cannot build the FMUs into {fmu_dir}: {exc}") from None
     print(f"FMUs ready in {fmu_dir} ({len(built)})", flush=True)
 
     t0 = time.perf_counter()
