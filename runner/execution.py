@@ -65,7 +65,7 @@ class RunResult:
     limit_violations
         Rising edges of the monitored joint-limit outputs.
     final
-        Last values per instance and variable.
+        Last values per instance and variable (inputs, and the outputs the master read).
     """
 
     status: str
@@ -139,7 +139,7 @@ class Layout:
     lists the outputs read at the visit (all of them when every consumer is visited later).
     """
 
-    def __init__(self, system: System) -> None:
+    def __init__(self, system: System, extra: list[str] | None = None) -> None:
         self.slots: dict[str, dict[str, int]] = {}
         self.names: list[str] = []
         self.vars: list[tuple[str, Variable]] = []
@@ -150,6 +150,10 @@ class Layout:
             needed[c.src].add(c.src_var.name)
         for inst, v in system.limit_signals:
             needed[inst].add(v.name)
+        for name in extra or []:
+            inst, _, var = name.partition(".")
+            if inst in system.instances:
+                needed[inst].update(v.name for v in system.instances[inst].fmu.lookup(var) or [])
         if system.log.path is not None:
             for inst, keys in system.log.fields.items():
                 for key in keys:
@@ -200,13 +204,16 @@ class Execution:
         The resolved scenario.
     observers
         Called after initialization (``start``), after every step (``step``) and at the end
-        (``finish``), in this order.
+        (``finish``), in this order. An observer's optional ``signals`` attribute
+        (``["inst.var", ...]``) makes the master read those outputs even when nothing else
+        needs them (by default it reads only connected, logged and monitored outputs).
     """
 
     def __init__(self, system: System, observers: list[Observer] | None = None) -> None:
         self.system = system
         self.observers = list(observers or [])
-        self.layout = Layout(system)
+        extra = [s for o in self.observers for s in getattr(o, "signals", ())]
+        self.layout = Layout(system, extra)
         self.state = np.zeros(len(self.layout))
         self.t0_ns = system.start_ns
         self.t_ns = system.start_ns

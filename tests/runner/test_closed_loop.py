@@ -20,6 +20,8 @@ SCENARIOS = REPO / "scenarios"
 class QRecorder:
     """Records plant.q and ctrl.tau at every step."""
 
+    signals = ("plant.q", "ctrl.tau")
+
     def start(self, ex) -> None:
         self.ex = ex
         slots = ex.layout.slots

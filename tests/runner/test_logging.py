@@ -113,4 +113,5 @@ def test_decimation_and_time_grid(scenario, tmp_path: Path) -> None:
 def test_no_log(scenario) -> None:
     r = run(scenario(SYSTEM.replace("DEC", "1")), log=None)
     assert r.ok and r.log_path is None
-    assert r.final["g"]["y"] == pytest.approx(2.0 * r.final["g"]["u"])
+    assert r.final["g"]["u"] == 1001.0  # the ramp's last value, connected
+    assert "y" not in r.final["g"]  # without a log, unconnected outputs are not read

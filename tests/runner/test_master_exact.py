@@ -63,6 +63,7 @@ class Recorder:
 
     def __init__(self, names: list[str]) -> None:
         self.names = names
+        self.signals = names  # ask the master to read these outputs (no log here)
         self.rows: list[list[float]] = []
 
     def start(self, ex) -> None:
