@@ -8,7 +8,9 @@ from __future__ import annotations
 
 import json
 import platform
+import signal
 import sys
+import threading
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -365,6 +367,19 @@ class Execution:
         started: list[Observer] = []
         wall = 0.0
         t_loop = None
+        # Ctrl-C only sets a flag, checked between steps: a KeyboardInterrupt raised inside an
+        # FMU's own Python code (pythonfmu runs it in this interpreter) would turn into an FMU
+        # error status. A second Ctrl-C interrupts at once.
+        stop = [False]
+        old_handler: Any = None
+
+        def on_sigint(signum: int, frame: Any) -> None:
+            if stop[0]:
+                raise KeyboardInterrupt
+            stop[0] = True
+
+        if threading.current_thread() is threading.main_thread():
+            old_handler = signal.signal(signal.SIGINT, on_sigint)
         try:
             self._setup()
             for o in self.observers:
@@ -386,6 +401,10 @@ class Execution:
                 self.t_ns = t_ns
                 for c in calls:
                     c(k, t_ns)
+                if stop[0]:
+                    raise KeyboardInterrupt
+            if stop[0]:
+                raise KeyboardInterrupt
         except KeyboardInterrupt:
             status, error = "interrupted", "interrupted (Ctrl-C)"
             self.emit("warning", "interrupted", "master",
@@ -396,6 +415,9 @@ class Execution:
         except Exception as exc:  # an unexpected failure: still finish the log
             status, error = "failed", f"{type(exc).__name__}: {exc}"
             self.emit("error", "error", "master", error)
+        finally:
+            if old_handler is not None:
+                signal.signal(signal.SIGINT, old_handler)
         if t_loop is not None:
             wall = time.perf_counter() - t_loop
         setup = time.perf_counter() - t_setup - wall
