@@ -7,6 +7,25 @@ import sys
 from typing import TextIO
 
 from runner.algorithm import feedthrough_outputs
+from runner.fmu_model import FmuInterface
+
+
+def _group(names: list[str], iface: FmuInterface) -> list[str]:
+    """Collapse complete vectors: ['q[1]', 'q[2]', 'q[3]', 'x'] -> ['q', 'x']."""
+    out: list[str] = []
+    seen: set[str] = set()
+    present = set(names)
+    for n in names:
+        v = iface.variables[n]
+        if v.index is not None and v.base in iface.fields:
+            elems = [e.name for e in iface.fields[v.base]]
+            if all(e in present for e in elems):
+                if v.base not in seen:
+                    seen.add(v.base)
+                    out.append(v.base)
+                continue
+        out.append(n)
+    return out
 
 
 def inspect_scenario(path: str | os.PathLike[str], out: TextIO | None = None) -> int:
@@ -36,12 +55,33 @@ def inspect_scenario(path: str | os.PathLike[str], out: TextIO | None = None) ->
         w(f"      inputs  {', '.join(ins) or '-'}\n")
         w(f"      outputs {', '.join(outs) or '-'}\n")
         if ft:
-            w(f"      direct feedthrough (connected): {', '.join(ft)}\n")
-        for k, v in spec.start_values.items():
-            w(f"      set {k} = {v!r}\n")
+            w(f"      direct feedthrough from connected inputs: {', '.join(_group(ft, f))}\n")
+        starts = spec.start_values
+        for k in _group(list(starts), f):
+            value = [starts[v.name] for v in f.fields[k]] if k not in starts else starts[k]
+            w(f"      set {k} = {value!r}\n")
     w("connections\n")
-    for c in system.connections:
-        w(f"  {c}\n")
+    done: set[int] = set()
+    conns = system.connections
+    for i, c in enumerate(conns):
+        if i in done:
+            continue
+        sv, dv = c.src_var, c.dst_var
+        src_f = system.instances[c.src].fmu.fields.get(sv.base, [])
+        dst_f = system.instances[c.dst].fmu.fields.get(dv.base, [])
+        n = len(src_f)
+        block = conns[i:i + n]
+        whole = (
+            sv.index is not None and n > 1 and len(dst_f) == n and len(block) == n
+            and [b.src_var.name for b in block] == [v.name for v in src_f]
+            and [b.dst_var.name for b in block] == [v.name for v in dst_f]
+            and all(b.src == c.src and b.dst == c.dst for b in block)
+        )
+        if whole:
+            done.update(range(i, i + n))
+            w(f"  {c.src}.{sv.base} -> {c.dst}.{dv.base}  ({n} elements)\n")
+        else:
+            w(f"  {c}\n")
     log = system.log
     w(f"logging\n  file {log.path or '-'}, every {log.decimation} step(s), {log.compression}\n")
     for inst, fields in log.fields.items():
