@@ -135,6 +135,84 @@ def _clean(obj: Any) -> Any:
     return obj
 
 
+_MESSAGE_HEAD = struct.Struct("<BQHIQQ")  # opcode, record length, channel, sequence, times
+
+
+class _FastChunkBuilder:
+    """Drop-in for ``mcap``'s chunk builder that appends whole blocks of messages.
+
+    ``mcap``'s own path costs several microseconds of Python per message (a record object,
+    eight small writes, index bookkeeping); here a message is one ``struct.pack`` and a
+    ``bytearray`` append. The bytes are the same MCAP Message records, and the message
+    indexes and statistics are kept exactly as the library keeps them.
+    """
+
+    def __init__(self) -> None:
+        from mcap.records import MessageIndex
+
+        self._index_cls = MessageIndex
+        self.buf = bytearray()
+        self.message_indices: dict[int, Any] = {}
+        self.message_start_time = 0
+        self.message_end_time = 0
+        self.num_messages = 0
+
+    @property
+    def count(self) -> int:
+        return len(self.buf)
+
+    def end(self) -> bytes:
+        data = bytes(self.buf)
+        self.buf = bytearray()
+        return data
+
+    def _record(self, rec: Any) -> None:
+        from mcap.data_stream import RecordBuilder
+
+        rb = RecordBuilder()
+        rec.write(rb)
+        self.buf += rb.end()
+
+    def add_channel(self, channel: Any) -> None:
+        self._record(channel)
+
+    def add_schema(self, schema: Any) -> None:
+        self._record(schema)
+
+    def add_message(self, message: Any) -> None:
+        self.add_rows([message.log_time], [[(message.channel_id, message.data)]])
+
+    def add_rows(self, times: list[int], rows: list[list[tuple[int, bytes]]]) -> None:
+        """Messages of several channels per time, in time order."""
+        buf = self.buf
+        pack = _MESSAGE_HEAD.pack
+        indices = self.message_indices
+        n = 0
+        for t, row in zip(times, rows, strict=True):
+            for cid, data in row:
+                idx = indices.get(cid)
+                if idx is None:
+                    idx = indices[cid] = self._index_cls(channel_id=cid, records=[])
+                idx.records.append((t, len(buf)))
+                buf += pack(5, 22 + len(data), cid, 0, t, t)
+                buf += data
+                n += 1
+        if n:
+            lo, hi = min(times), max(times)
+            if self.num_messages == 0:
+                self.message_start_time, self.message_end_time = lo, hi
+            else:
+                self.message_start_time = min(self.message_start_time, lo)
+                self.message_end_time = max(self.message_end_time, hi)
+            self.num_messages += n
+
+    def reset(self) -> None:
+        self.message_indices.clear()
+        self.message_start_time = self.message_end_time = 0
+        self.buf = bytearray()
+        self.num_messages = 0
+
+
 class McapSink:
     """Writes the MCAP file from the header, blocks of rows, events and metadata."""
 
@@ -152,6 +230,14 @@ class McapSink:
             enable_crcs=True,
         )
         self.writer.start(profile="", library=header.get("library", "robocosim"))
+        # Fast path for data blocks (same records; relies on mcap.Writer's private chunk
+        # builder, statistics and chunk-size check, present in mcap 1.x; falls back otherwise).
+        self.fast: _FastChunkBuilder | None = None
+        if all(hasattr(self.writer, a) for a in (
+                "_Writer__chunk_builder", "_Writer__statistics",
+                "_Writer__maybe_finalize_chunk")) and header.get("fast_chunks", True):
+            self.fast = _FastChunkBuilder()
+            self.writer._Writer__chunk_builder = self.fast
         self.dumps = _make_encoder()
         self.channels: list[tuple[int, np.ndarray, Callable[[list[float]], dict[str, Any]]]] = []
         for ch in header["channels"]:
@@ -183,6 +269,9 @@ class McapSink:
 
     def block(self, times: np.ndarray, rows: np.ndarray) -> None:
         """Write one message per channel per row."""
+        if self.fast is not None:
+            self._block_fast(times, rows)
+            return
         add = self.writer.add_message
         dumps = self.dumps
         tlist = times.tolist()
@@ -198,6 +287,36 @@ class McapSink:
         if tlist:
             self.last_time = tlist[-1]
 
+    def _block_fast(self, times: np.ndarray, rows: np.ndarray) -> None:
+        dumps = self.dumps
+        tlist = times.tolist()
+        if not tlist:
+            return
+        finite = bool(np.isfinite(rows).all())
+        per_channel = []
+        for cid, perm, build in self.channels:
+            sub = rows[:, perm].tolist()
+            if finite:
+                datas = [dumps(build(r)) for r in sub]
+            else:
+                datas = [dumps(_clean(build(r))) for r in sub]
+            per_channel.append([(cid, d) for d in datas])
+        rows_out = [list(x) for x in zip(*per_channel, strict=True)] if per_channel else []
+        if not rows_out:
+            return
+        self.fast.add_rows(tlist, rows_out)  # type: ignore[union-attr]
+        st = self.writer._Writer__statistics
+        n = len(tlist)
+        if st.message_count == 0:
+            st.message_start_time = tlist[0]
+        st.message_start_time = min(st.message_start_time, min(tlist))
+        st.message_end_time = max(st.message_end_time, max(tlist))
+        for cid, _perm, _build in self.channels:
+            st.channel_message_counts[cid] += n
+        st.message_count += n * len(self.channels)
+        self.writer._Writer__maybe_finalize_chunk()
+        self.last_time = tlist[-1]
+
     def event(self, ev: dict[str, Any]) -> None:
         """Write one event message (``ev["t_ns"]`` is its log time)."""
         t = int(ev.pop("t_ns"))
@@ -209,9 +328,12 @@ class McapSink:
 
     def flush(self) -> None:
         """Close the open chunk and push everything to the operating system."""
-        fin = getattr(self.writer, "_Writer__finalize_chunk", None)
-        if fin is not None:
-            fin()
+        if hasattr(self.writer, "flush"):
+            self.writer.flush()  # mcap >= 1.2: finishes the chunk and flushes the stream
+        else:  # pragma: no cover - older mcap
+            fin = getattr(self.writer, "_Writer__finalize_chunk", None)
+            if fin is not None:
+                fin()
         self.stream.flush()
 
     def finish(self) -> None:

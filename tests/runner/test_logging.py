@@ -115,3 +115,35 @@ def test_no_log(scenario) -> None:
     assert r.ok and r.log_path is None
     assert r.final["g"]["u"] == 1001.0  # the ramp's last value, connected
     assert "y" not in r.final["g"]  # without a log, unconnected outputs are not read
+
+
+@pytest.mark.parametrize("compression", ["zstd", "lz4", "none"])
+def test_fast_chunk_path_equals_mcap_writer(tmp_path: Path, compression: str) -> None:
+    from runner.mcap_log import McapSink, channel_schema
+
+    fields = [{"key": "q", "n": 2, "vector": True, "json": "number", "causality": "output",
+               "slots": [0, 1]},
+              {"key": "b", "n": 1, "vector": False, "json": "integer", "causality": "output",
+               "slots": [2]}]
+    rng = np.random.default_rng(1)
+    rows = rng.standard_normal((300, 3))
+    rows[:, 2] = rng.integers(0, 2, 300)
+    times = np.arange(300, dtype=np.int64) * 7
+    out = {}
+    for fast in (True, False):
+        header = {"path": str(tmp_path / f"{fast}.mcap"), "compression": compression,
+                  "n_state": 3, "fast_chunks": fast, "chunk_size": 4096,
+                  "channels": [{"topic": f"/{n}", "instance": n, "model": "M", "fields": fields,
+                                "schema": channel_schema(n, "M", fields)} for n in ("a", "b")]}
+        sink = McapSink(header)
+        assert (sink.fast is not None) == fast
+        sink.block(times[:100], rows[:100])
+        sink.flush()
+        sink.block(times[100:], rows[100:])
+        sink.finish()
+        reader = LogReader(header["path"])
+        out[fast] = {t: list(reader.messages(t)) for t in ("/a", "/b")}
+        stats = reader._channels  # both files list the same channels
+        assert len(stats) == 3
+    assert out[True] == out[False]
+    assert out[True]["/a"][5][1] == {"q": rows[5, :2].tolist(), "b": int(rows[5, 2])}
