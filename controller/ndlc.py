@@ -66,7 +66,7 @@ _INSIDE = 1.0 - 1e-9
 
 
 class NdlcController(SampledController):
-    """The NDLC of eqs (5)-(22) with an explicit state: weights, delta_hat, previous tau_c.
+    """The NDLC of eqs (5)-(22) with an explicit state: weights, delta_hat, network tau_c input.
 
     Parameters
     ----------
@@ -86,7 +86,11 @@ class NdlcController(SampledController):
         self.reset()
 
     def reset(self) -> None:
-        """Zero weights, observer and previous continuous torque."""
+        """Zero weights, observer and the network's tau_c input.
+
+        ``tau_c_prev`` is the network's tau_c input: the last sample's tau_c, low-pass filtered
+        when ``tau_c_filter > 0``.
+        """
         self.weights = np.zeros((3, self.network.n_nodes))
         self.delta_hat = (0.0, 0.0, 0.0)
         self.tau_c_prev = (0.0, 0.0, 0.0)
