@@ -411,7 +411,12 @@ class Execution:
                       f"interrupted at t = {self.t_ns / 1e9:.9g} s")
         except RunError as exc:
             status, error = "failed", str(exc)
-            self.emit("error", "error", getattr(exc, "instance", "master"), str(exc))
+            inst = getattr(exc, "instance", None)
+            said = [e.message for e in self.event_log[-50:]
+                    if e.kind == "fmu_log" and e.source == inst and e.level != "info"]
+            if said:  # what the FMU itself logged about it
+                error = f"{error} (FMU log: {said[-1][:500]})"
+            self.emit("error", "error", inst or "master", error)
         except Exception as exc:  # an unexpected failure: still finish the log
             status, error = "failed", f"{type(exc).__name__}: {exc}"
             self.emit("error", "error", "master", error)
