@@ -51,7 +51,7 @@ def logs(built_fmus: dict[str, Path], tmp_path_factory: pytest.TempPathFactory
     for name, (stop, step) in RUNS.items():
         log = out / f"case1_{name}.mcap"
         p = cli("run", REPO / "scenarios" / f"case1_{name}.toml", "-o", log,
-                "--stop-time", stop, "--step", step, "--fmu-dir", fmu_dir)
+                "--stop-time", stop, "--step", step, "--decimation", "1", "--fmu-dir", fmu_dir)
         assert p.returncode == 0, p.stderr + p.stdout
         result[name] = log
     return result
@@ -193,7 +193,7 @@ def test_refusals(logs: dict[str, Path], built_fmus: dict[str, Path], tmp_path: 
     shutil.copytree(fmu_dir, copy)
     log2 = tmp_path / "moved.mcap"
     p = cli("run", REPO / "scenarios" / "case1_pid.toml", "-o", log2, "--stop-time", "0.01",
-            "--step", "1e-3", "--fmu-dir", copy)
+            "--step", "1e-3", "--decimation", "1", "--fmu-dir", copy)
     assert p.returncode == 0, p.stderr
     with open(copy / "PidController.fmu", "ab") as f:
         f.write(b"\0")
