@@ -11,10 +11,11 @@ Variants, each measured in its own fresh process (same machine, same run):
     variable.
 
 Printed: µs per step of each and the ratios b/a, c/b, d/b (issue targets: b/a <= 1.5,
-c/b <= 1.25, d/b >= 2). ``--profile`` prints where (b)'s time goes. ``--memory`` also runs the
-case-1 NDLC scenario for 10 s and 90 s of simulated time with full logging and prints the peak
-resident memory of the master and of its log writer (target: 90 s within 10 % of 10 s and
-below 400 MB); this takes several minutes.
+c/b <= 1.25, d/b >= 2). ``--profile`` prints where (b)'s and (c)'s time goes: the time
+inside each instance's FMI calls against the master's own, and a cProfile of (b).
+``--memory`` also runs the case-1 NDLC scenario for 10 s and 90 s of simulated time with full
+logging and prints the peak resident memory of the master and of its log writer (target: 90 s
+within 10 % of 10 s and below 400 MB); this takes several minutes.
 """
 
 from __future__ import annotations
@@ -90,6 +91,45 @@ def variant_master(steps: int, fmu_dir: Path, log: bool, profile: bool = False) 
     return r.wall_time / r.steps * 1e6
 
 
+def split(steps: int, fmu_dir: Path, log: bool) -> None:
+    """Where (b) or (c)'s time goes: inside each instance's FMI calls versus the master."""
+    import runner.slave as slave_mod
+    from runner.api import run
+
+    acc: dict[tuple[str, str], float] = {}
+    orig_load = slave_mod.Slave.load
+    pc = time.perf_counter
+
+    def wrap(f, key):
+        def g(*a):
+            t = pc()
+            r = f(*a)
+            acc[key] = acc.get(key, 0.0) + pc() - t
+            return r
+
+        g.__name__ = getattr(f, "__name__", key[1])
+        return g
+
+    def load(self) -> None:
+        orig_load(self)
+        for k in list(self._fn):
+            self._fn[k] = wrap(self._fn[k], (self.name, k))
+        self.do_step_fn = wrap(self.do_step_fn, (self.name, "fmi2DoStep"))
+
+    slave_mod.Slave.load = load
+    sc = _scenario(fmu_dir, steps)
+    with tempfile.TemporaryDirectory() as tmp:
+        r = run(sc, log=Path(tmp) / "split.mcap" if log else None)
+    n = r.steps
+    inside = sum(acc.values())
+    print(f"split ({'full logging' if log else 'no logging'}): {r.wall_time / n * 1e6:.1f} us/step"
+          f" = {inside / n * 1e6:.1f} inside FMI calls + {(r.wall_time - inside) / n * 1e6:.1f}"
+          " master (including ~1 us per call of timing wrappers)", file=sys.stderr)
+    for (inst, fn), v in sorted(acc.items(), key=lambda kv: -kv[1]):
+        if v:
+            print(f"    {inst:8s} {fn:16s} {v / n * 1e6:8.1f} us/step", file=sys.stderr)
+
+
 def variant_naive(steps: int, fmu_dir: Path) -> float:
     """fmpy's high-level API, one setReal/getReal call per variable, Gauss-Seidel order."""
     from fmpy import extract, read_model_description
@@ -144,9 +184,14 @@ def _child(variant: str, steps: int, fmu_dir: str, profile: bool) -> None:
     import resource
 
     fd = Path(fmu_dir)
+    if variant.startswith("split-"):  # one run per process: the FMUs allow one instance each
+        split(steps, fd, log=variant == "split-logged")
+        print(json.dumps({"us": 0.0, "rss_mb": 0.0}))
+        return
     fn = {
         "direct": lambda: variant_direct(steps, fd),
-        "master": lambda: variant_master(steps, fd, log=False, profile=profile),
+        "master": lambda: variant_master(steps, fd, log=False),
+        "prof-master": lambda: variant_master(steps, fd, log=False, profile=True),
         "logged": lambda: variant_master(steps, fd, log=True),
         "naive": lambda: variant_naive(steps, fd),
     }[variant]
@@ -198,7 +243,8 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--steps", type=int, default=20_000)
     ap.add_argument("--fmu-dir", help="folder with the built FMUs (default: build them)")
-    ap.add_argument("--profile", action="store_true", help="profile variant (b)")
+    ap.add_argument("--profile", action="store_true",
+                    help="time inside each FMI call for (b) and (c), and a cProfile of (b)")
     ap.add_argument("--memory", action="store_true", help="also the 10 s / 90 s RSS runs")
     ap.add_argument("--only", help="comma-separated subset of direct,master,logged,naive")
     ap.add_argument("--child", help=argparse.SUPPRESS)
@@ -213,7 +259,7 @@ def main() -> None:
     res = {}
     print(f"NDLC closed loop, h = 50 us, {args.steps} steps, each variant in a fresh process")
     for v in chosen:
-        res[v] = _run_child(v, args.steps, fmu_dir, profile=args.profile and v == "master")
+        res[v] = _run_child(v, args.steps, fmu_dir)
         print(f"  {names[v]:32s} {res[v]['us']:8.1f} us/step   peak RSS {res[v]['rss_mb']:6.0f} MB",
               flush=True)
     us = {k: v["us"] for k, v in res.items()}
@@ -223,6 +269,9 @@ def main() -> None:
         print(f"  c/b = {us['logged'] / us['master']:.2f}   (target <= 1.25)")
     if "naive" in us and "master" in us:
         print(f"  d/b = {us['naive'] / us['master']:.2f}   (target >= 2)")
+    if args.profile:
+        for v in ("split-master", "split-logged", "prof-master"):
+            _run_child(v, args.steps, fmu_dir, profile=True)
     if args.memory:
         m10 = _peak_rss(10.0, fmu_dir)
         print(f"  10 s run: master peak RSS {m10[0]:.0f} MB, writer {m10[1]:.0f} MB "
