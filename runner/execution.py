@@ -389,7 +389,9 @@ class Execution:
                       f"run started: {s.n_steps} steps of {s.step_ns / 1e9:g} s, {s.algorithm}",
                       s.start_ns)
             step = self._step
-            calls = [o.step for o in self.observers]
+            # observers that do nothing per step (base method, or switched off) are not called
+            calls = [o.step for o in self.observers
+                     if type(o).step is not Observer.step and getattr(o, "active", True)]
             t0_ns, h_ns = s.start_ns, s.step_ns
             t_loop = time.perf_counter()
             for k in range(1, s.n_steps + 1):

@@ -77,14 +77,19 @@ class LimitMonitor(Observer):
         self.state = ex.state
         self.items = [(inst, v, ex.layout.slots[inst][v.name])
                       for inst, v in ex.system.limit_signals]
-        self.idx = np.asarray([i for _, _, i in self.items], dtype=np.intp)
+        idx = [i for _, _, i in self.items]
+        if idx and idx == list(range(idx[0], idx[0] + len(idx))):
+            self.idx: Any = slice(idx[0], idx[0] + len(idx))  # contiguous: a cheap slice
+        else:
+            self.idx = np.asarray(idx, dtype=np.intp)
+        self.active = bool(self.items)
         self.prev = [0.0] * len(self.items)
         self.step(0, ex.t0_ns)
 
     def step(self, k: int, t_ns: int) -> None:
         if not self.items:
             return
-        cur = self.state[self.idx].tolist()
+        cur = self.state[self.idx].tolist()  # (called only when there are items)
         if cur == self.prev:
             return
         for (inst, v, _), a, b in zip(self.items, self.prev, cur, strict=True):
@@ -108,6 +113,7 @@ class ProgressBar(Observer):
 
     def __init__(self, enabled: bool | None = None) -> None:
         self.enabled = sys.stderr.isatty() if enabled is None else enabled
+        self.active = self.enabled  # not called per step when off
         self.bar: Any = None
 
     def start(self, ex: Execution) -> None:
