@@ -78,11 +78,11 @@ def test_size_limit_counts_declared_and_actual_bytes(tmp_path: Path) -> None:
 
 def test_not_a_zip_and_no_model_description(tmp_path: Path) -> None:
     (tmp_path / "a.fmu").write_bytes(b"MZ not a zip")
-    with pytest.raises(UnsafeArchiveError, match="not a zip archive"):
+    with pytest.raises(UnsafeArchiveError, match=r"not a zip archive"):
         check_archive(tmp_path / "a.fmu")
     with zipfile.ZipFile(tmp_path / "b.fmu", "w") as zf:
         zf.writestr("hello.txt", b"hi")
-    with pytest.raises(UnsafeArchiveError, match="no modelDescription.xml"):
+    with pytest.raises(UnsafeArchiveError, match=r"no modelDescription\.xml"):
         check_archive(tmp_path / "b.fmu")
 
 
@@ -90,7 +90,7 @@ def test_unsafe_fmu_in_a_scenario_is_an_input_error(tmp_path: Path) -> None:
     _zip(tmp_path / "evil.fmu", [("../evil", b"x")])
     sc = tmp_path / "s.toml"
     sc.write_text('[simulation]\nstop = 1.0\nstep = 0.1\n[instances.e]\nfmu = "evil.fmu"\n')
-    with pytest.raises(InputError, match="refused unsafe archive: member '../evil'"):
+    with pytest.raises(InputError, match=r"refused unsafe archive: member .\.\./evil"):
         load_scenario(sc).resolve()
 
 

@@ -44,7 +44,7 @@ def test_mid_run_failure_exit_1_and_log_complete(scenario, tmp_path: Path, mode:
     assert ("t = 0.5 s" in p.stderr) if mode == 1 else ("t = 0.499 s" in p.stderr)
     reader = LogReader(log)
     assert not reader.recovered
-    t, x = reader.signal("d.x")
+    t, _ = reader.signal("d.x")
     assert len(t) == 500 and t[-1] == pytest.approx(0.499)  # everything up to the failure
     assert np.array_equal(np.round(t * 1e9), np.arange(500) * 1e6)
     errors = [e for e in reader.events() if e["level"] == "error"]

@@ -117,7 +117,7 @@ fmu = "{RcsGain}"
 [instances.b]
 fmu = "{RcsGain}"
 """
-    with pytest.raises(InputError, match="algebraic loop.*a.y -> b.u.*b.y -> a.u"):
+    with pytest.raises(InputError, match=r"algebraic loop.*a\.y -> b\.u.*b\.y -> a\.u"):
         load_scenario(scenario(text)).resolve()
     sc = load_scenario(scenario(text.replace("step = 1e-3", 'step = 1e-3\nalgorithm = "jacobi"')))
     assert sc.resolve().algorithm == "jacobi"
