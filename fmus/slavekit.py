@@ -96,6 +96,10 @@ class RobocosimSlave(Fmi2Slave):
     :meth:`_model_state` / :meth:`_restore_model_state` for fmi2Get/SetFMUstate.
     """
 
+    #: Whether doStep must evaluate the outputs at t_k first (controllers: advance() uses the
+    #: intermediates of the last compute()).
+    compute_before_step = False
+
     def __init__(self, **kwargs: Any) -> None:
         super().__init__(**kwargs)
         self._values: dict[str, Any] = {}  # parameters and inputs, by FMI name
@@ -107,23 +111,27 @@ class RobocosimSlave(Fmi2Slave):
         self._initialized = False  # exitInitializationMode done
         self._failed = False  # the model could not be built from the parameters
         self.time = 0.0
+        # Fast paths of fmi2GetReal/fmi2SetReal (see get_real/set_real): value reference ->
+        # (output name, index) and value reference -> input name.
+        self._real_outputs: dict[int, tuple[str, int]] = {}
+        self._real_inputs: dict[int, str] = {}
 
     # ---- declaration helpers ------------------------------------------------------------
     def add_vector_input(self, name: str, unit: str, description: str, start: Vec3 = (0, 0, 0)):
         """Declare inputs ``name[1..3]`` (continuous Real)."""
         for i, full in enumerate(vector_names(name)):
             self._add_value(full, float(start[i]), "input")
-            self.register_variable(
-                UnitReal(
-                    full,
-                    unit=unit or None,
-                    causality=Fmi2Causality.input,
-                    variability=Fmi2Variability.continuous,
-                    description=f"{description} (joint {i + 1})",
-                    getter=functools.partial(self._values.__getitem__, full),
-                    setter=functools.partial(self._set_value, full),
-                )
+            var = UnitReal(
+                full,
+                unit=unit or None,
+                causality=Fmi2Causality.input,
+                variability=Fmi2Variability.continuous,
+                description=f"{description} (joint {i + 1})",
+                getter=functools.partial(self._values.__getitem__, full),
+                setter=functools.partial(self._set_value, full),
             )
+            self.register_variable(var)
+            self._real_inputs[var.value_reference] = full
 
     def add_vector_output(self, name: str, unit: str, description: str, kind: type = float) -> None:
         """Declare outputs ``name[1..3]``, read from ``_compute_outputs()[name]``.
@@ -150,6 +158,8 @@ class RobocosimSlave(Fmi2Slave):
                     getter=getter,
                 )
             self.register_variable(var)
+            if kind is not bool:
+                self._real_outputs[var.value_reference] = (name, i)
 
     def add_parameter(
         self,
@@ -265,6 +275,10 @@ class RobocosimSlave(Fmi2Slave):
                 self.log_error(f"computing the outputs failed: {type(exc).__name__}: {exc}")
                 return None
             for name, values in outputs.items():
+                # a sum of finite floats is finite unless it overflows: check each value only
+                # when the cheap test fails
+                if math.isfinite(sum(values)):
+                    continue
                 for i, value in enumerate(values):
                     if isinstance(value, float) and not math.isfinite(value):
                         self.log_error(
@@ -287,6 +301,44 @@ class RobocosimSlave(Fmi2Slave):
             self._model_dirty = False
             self._outputs = None
         return True
+
+    # ---- batched value access -------------------------------------------------------------
+    # pythonfmu's get_real/set_real call one getter/setter per value reference with type
+    # checks; the master moves 15-20 values per FMU per step, so these paths dominated the
+    # co-simulation's cost. Same semantics: outputs from one computation of the model at the
+    # current inputs, inputs checked for finiteness; anything else goes the generic way.
+    def get_real(self, vrs: list[int]) -> list[float]:
+        """fmi2GetReal: outputs from the cached computation, other variables as pythonfmu."""
+        out_map = self._real_outputs
+        outputs: dict[str, Any] | None = None
+        values: list[float] = []
+        for vr in vrs:
+            where = out_map.get(vr)
+            if where is None:
+                values.extend(super().get_real([vr]))
+                continue
+            if outputs is None:
+                outputs = self._current_outputs()
+                if outputs is None:
+                    outputs = {}
+            vec = outputs.get(where[0])
+            values.append(float(vec[where[1]]) if vec is not None else math.nan)
+        return values
+
+    def set_real(self, vrs: list[int], values: list[float]) -> None:
+        """fmi2SetReal: inputs directly (non-finite values refused), others as pythonfmu."""
+        in_map = self._real_inputs
+        store = self._values
+        isfinite = math.isfinite
+        for vr, value in zip(vrs, values, strict=True):
+            name = in_map.get(vr)
+            if name is None:
+                super().set_real([vr], [value])
+            elif not isfinite(value):
+                self.log_error(f"non-finite value {value!r} for input '{name}' rejected")
+            elif store[name] != value:
+                store[name] = value
+                self._outputs = None
 
     # ---- FMI hooks ------------------------------------------------------------------------
     @_guarded()
@@ -317,7 +369,7 @@ class RobocosimSlave(Fmi2Slave):
             return False
         # The step uses the inputs current at t_k; a controller's compute() must have seen
         # them (its advance() integrates from the last compute()).
-        if self._current_outputs() is None:
+        if self.compute_before_step and self._current_outputs() is None:
             return False
         self._step(current_time, step_size)
         self.time = current_time + step_size
@@ -396,6 +448,7 @@ class ControllerSlave(RobocosimSlave):
     params_cls: type
     controller_cls: type
     DIAGNOSTICS: tuple[tuple[str, str, str], ...] = ()
+    compute_before_step = True
 
     def __init__(self, **kwargs: Any) -> None:
         super().__init__(**kwargs)
