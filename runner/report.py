@@ -25,7 +25,7 @@ from runner.report_figures import (
 )
 from runner.report_tables import table3_markdown, table3_records, write_table3_csv
 
-DEFAULT_STABILITY_STEPS = (5e-5, 1e-4, 2e-4, 5e-4, 1e-3, 2e-3)
+DEFAULT_STABILITY_STEPS = (1e-4, 2e-4, 3e-4, 5e-4, 1e-3, 2e-3)
 LIMIT_DEG = 90.0
 
 

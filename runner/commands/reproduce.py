@@ -27,7 +27,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--steps",
         default=None,
-        help="comma-separated steps (s) for --stability (default 5e-5..2e-3)",
+        help="comma-separated steps (s) for --stability (default 1e-4..2e-3)",
     )
 
 
