@@ -84,24 +84,33 @@ def plot_outputs(runs: dict[str, RunData], limits_deg: float, path: Path) -> Pat
     return _save(fig, path)
 
 
-def plot_errors(runs: dict[str, RunData], path: Path) -> Path:
-    """Tracking errors e = q - q_d of the three controllers (Figs 5 and 8)."""
+def _per_controller_panels(
+    runs: dict[str, RunData], values, ylabel: str, title: str, path: Path, symlog: bool = False
+) -> Path:
+    """One panel per joint, one line per controller of ``values(run)`` (n, 3)."""
     fig, axes = plt.subplots(3, 1, figsize=(8, 8), sharex=True)
     case = next(iter(runs.values())).case
     for j, ax in enumerate(axes):
         for ctrl in CONTROLLERS:
             if ctrl in runs:
-                r = runs[ctrl]
-                t, e = _thin(r.t, r.q - r.qd)
-                ax.plot(t, np.degrees(e[:, j]), color=COLORS[ctrl], lw=0.8,
-                        label=CONTROLLER_LABELS[ctrl])  # fmt: skip
-        ax.set_ylabel(f"e{j + 1} (deg)")
-        ax.set_yscale("symlog", linthresh=0.01)
+                t, y = _thin(runs[ctrl].t, values(runs[ctrl]))
+                ax.plot(t, y[:, j], color=COLORS[ctrl], lw=0.7, label=CONTROLLER_LABELS[ctrl])
+        ax.set_ylabel(ylabel.format(j=j + 1))
+        if symlog:
+            ax.set_yscale("symlog", linthresh=0.01)
         ax.grid(alpha=0.3)
-    axes[0].set_title(f"Case {case}: tracking errors (symmetric log scale)")
+    axes[0].set_title(f"Case {case}: {title}")
     axes[0].legend(loc="upper right", fontsize=8)
     axes[-1].set_xlabel("time t (s)")
     return _save(fig, path)
+
+
+def plot_errors(runs: dict[str, RunData], path: Path) -> Path:
+    """Tracking errors e = q - q_d of the three controllers (Figs 5 and 8)."""
+    return _per_controller_panels(
+        runs, lambda r: np.degrees(r.q - r.qd), "e{j} (deg)",
+        "tracking errors (symmetric log scale)", path, symlog=True,
+    )  # fmt: skip
 
 
 def plot_estimates(run: RunData, path: Path) -> Path:
@@ -131,16 +140,4 @@ def plot_estimates(run: RunData, path: Path) -> Path:
 
 def plot_torques(runs: dict[str, RunData], path: Path) -> Path:
     """Control torques of the three controllers (Fig 10)."""
-    fig, axes = plt.subplots(3, 1, figsize=(8, 8), sharex=True)
-    case = next(iter(runs.values())).case
-    for j, ax in enumerate(axes):
-        for ctrl in CONTROLLERS:
-            if ctrl in runs:
-                t, tau = _thin(runs[ctrl].t, runs[ctrl].tau)
-                ax.plot(t, tau[:, j], color=COLORS[ctrl], lw=0.6, label=CONTROLLER_LABELS[ctrl])
-        ax.set_ylabel(f"τ{j + 1} (N·m)")
-        ax.grid(alpha=0.3)
-    axes[0].set_title(f"Case {case}: control torques")
-    axes[0].legend(loc="upper right", fontsize=8)
-    axes[-1].set_xlabel("time t (s)")
-    return _save(fig, path)
+    return _per_controller_panels(runs, lambda r: r.tau, "τ{j} (N·m)", "control torques", path)
