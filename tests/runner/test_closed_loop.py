@@ -67,7 +67,7 @@ def compare(case: int, ctrl: str, fmu_dir: str) -> dict[str, float]:
         raise RuntimeError(f"shapes {q.shape} != {direct.q.shape}")
     return {"q": float(np.max(np.abs(q - direct.q))),
             "tau": float(np.max(np.abs(np.asarray(rec.tau) - direct.tau))),
-            "steps": result.steps}
+            "steps": result.steps, "expected_steps": round(stop / float(sc.step))}
 
 
 @pytest.mark.parametrize(("case", "ctrl"),
@@ -83,6 +83,6 @@ def test_cosimulation_equals_direct_loop(built_fmus: dict[str, Path], case: int,
                        cwd=REPO, env=env, capture_output=True, text=True, timeout=600, check=False)
     assert p.returncode == 0, p.stderr
     dev = json.loads(p.stdout.strip().splitlines()[-1])
-    assert dev["steps"] == (20_000 if ctrl != "ndlc" else 40_000) or case == 2
+    assert dev["steps"] == dev["expected_steps"]
     assert dev["q"] <= 1e-9, f"max |q_cosim - q_direct| = {dev['q']:.3e} rad"
     assert dev["tau"] <= 1e-6, f"max |tau_cosim - tau_direct| = {dev['tau']:.3e} N m"
