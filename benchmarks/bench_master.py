@@ -219,7 +219,7 @@ def _peak_rss(stop: float, fmu_dir: Path) -> tuple[float, float, float]:
         env = dict(os.environ)
         env["PYTHONPATH"] = str(REPO) + os.pathsep + env.get("PYTHONPATH", "")
         cmd = [sys.executable, "-m", "runner.cli", "run", str(SCENARIO), "--stop-time",
-               str(stop), "--fmu-dir", str(fmu_dir), "--decimation", "1",
+               str(stop), "--step", str(H), "--fmu-dir", str(fmu_dir), "--decimation", "1",
                "-o", str(Path(tmp) / "mem.mcap")]
         t0 = time.perf_counter()
         p = subprocess.Popen(cmd, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
