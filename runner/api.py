@@ -25,6 +25,19 @@ __all__ = ["Event", "RunResult", "Scenario", "System", "load_scenario", "resolve
 _DEFAULT = object()
 
 
+def _check_writable(path: Path) -> None:
+    """Refuse (exit 2, before anything runs) a log file that cannot be created."""
+    from runner.errors import InputError
+
+    parent = path.parent if str(path.parent) else Path(".")
+    try:
+        parent.mkdir(parents=True, exist_ok=True)
+        with open(path, "ab"):
+            pass
+    except OSError as exc:
+        raise InputError(f"log file {path}: cannot be written ({exc.strerror or exc})") from None
+
+
 def resolve(scenario: Scenario | str | os.PathLike[str]) -> System:
     """Check a scenario (or a scenario file) and return its :class:`System`.
 
@@ -90,6 +103,8 @@ def run(
         if log is not _DEFAULT:
             sc.log_file = log
         system = sc.resolve()
+    if system.log.path is not None:
+        _check_writable(Path(system.log.path))
     obs: list[Observer] = [NonFiniteCheck(), LimitMonitor()]
     if system.log.path is not None:
         obs.append(McapLogger(system.log.path, system.log.decimation,

@@ -577,7 +577,11 @@ class LogClient:
 def main() -> int:
     """Entry point of the writer process: frames on stdin."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C goes to the master, which finishes us
-    return serve(sys.stdin.buffer)
+    try:
+        return serve(sys.stdin.buffer)
+    except Exception as exc:  # reported by the master as "the log writer process failed"
+        print(f"{type(exc).__name__}: {exc}", file=sys.stderr)
+        return 1
 
 
 if __name__ == "__main__":
