@@ -14,6 +14,7 @@ worker that is replaced every ``recycle_after`` cases (:mod:`runner.sweep_host`)
 Output folder::
 
     OUT/sweep.toml          copy of the sweep file
+    OUT/fmus/*.fmu          the FMUs every case uses (copied once; kept on resume)
     OUT/cases.json          the expanded cases (id, scenario, overrides)
     OUT/cases/<id>.json     one record per finished case: the resume state
     OUT/logs/<id>.mcap      one log per case
@@ -34,9 +35,11 @@ import importlib
 import json
 import math
 import os
+import shutil
 import socket
 import sys
 import time
+import tomllib
 import uuid
 from collections.abc import Callable, Iterator
 from dataclasses import asdict, dataclass, field
@@ -147,11 +150,16 @@ def run_case(case: CaseSpec) -> dict[str, Any]:
         metrics columns (:data:`METRIC_COLUMNS`), ``samples``, ``t_end``, ``steps``,
         ``sim_wall_s`` (stepping time), ``limit_violations`` and ``log``.
     """
-    from runner.api import load_scenario, run
+    from runner.api import Scenario, load_scenario, run
 
     rec: dict[str, Any] = {"status": "failed", "error": None}
     try:
-        sc = load_scenario(case.scenario)
+        if case.scenario_text:
+            sc = Scenario(
+                tomllib.loads(case.scenario_text), Path(case.scenario), case.scenario_text
+            )
+        else:
+            sc = load_scenario(case.scenario)
         if case.fmu_dir:
             sc.fmu_dir = Path(case.fmu_dir)
         for k, v in case.overrides.items():
@@ -170,7 +178,12 @@ def run_case(case: CaseSpec) -> dict[str, Any]:
             Path(case.log_file).parent.mkdir(parents=True, exist_ok=True)
         obs = TrackingMetricsObserver(case.plant, case.reference, window)
         # The log is written in this process: a sweep already keeps every core busy.
-        result = run(sc, log=case.log_file, progress=False, observers=[obs], writer_process=False)
+        sc.log_file = case.log_file
+        system = sc.resolve()
+        fmus = ";".join(
+            f"{n}={i.fmu.model_name}:{i.fmu.sha256[:12]}" for n, i in system.instances.items()
+        )
+        result = run(system, progress=False, observers=[obs], writer_process=False)
     except InputError as exc:
         rec["error"] = f"bad case: {exc}"
         return rec
@@ -186,6 +199,8 @@ def run_case(case: CaseSpec) -> dict[str, Any]:
         limit_violations=result.limit_violations,
         log=str(result.log_path) if result.log_path else None,
         samples=obs.samples,
+        step=system.step,
+        fmus=fmus,
     )
     if result.status == "ok":
         metrics = obs.metrics()
@@ -283,6 +298,28 @@ def fmu_folder(spec: SweepSpec) -> Path:
     sim = sc.data.get("simulation", {})
     rel = sim.get("fmu_dir", DEFAULT_FMU_DIR) if isinstance(sim, dict) else DEFAULT_FMU_DIR
     return (spec.scenarios[0].parent / str(rel)).resolve()
+
+
+def snapshot_fmus(fmu_dir: Path, out: Path) -> Path:
+    """Copy the FMUs into ``out/fmus`` once; every case of the sweep then uses that copy.
+
+    A rebuild of ``fmu_dir`` while the sweep runs (or between a run and its resume) cannot mix
+    FMU versions inside one sweep. To use rebuilt FMUs, start a new output folder (or delete
+    ``out/fmus``).
+    """
+    dest = Path(out) / "fmus"
+    if dest.is_dir() and any(dest.glob("*.fmu")):
+        return dest.resolve()
+    src = sorted(Path(fmu_dir).glob("*.fmu"))
+    if not src:
+        raise InputError(f"no FMU in {fmu_dir}; build them with `robocosim build`")
+    tmp = Path(out) / "fmus.tmp"
+    shutil.rmtree(tmp, ignore_errors=True)
+    tmp.mkdir(parents=True)
+    for f in src:
+        shutil.copy2(f, tmp / f.name)
+    os.replace(tmp, dest)
+    return dest.resolve()
 
 
 def check_sweep(spec: SweepSpec, fmu_dir: Path | None) -> dict[tuple[str, str], Any]:
@@ -593,7 +630,8 @@ def run_sweep(
     runner
         The case runner, ``"module:function"`` or a callable (tests inject fakes here).
     fmu_dir
-        Absolute FMU folder given to every case (FMUs must exist there on every worker).
+        FMU folder; its FMUs are copied once into ``out_dir/fmus`` (kept on resume) and every
+        case uses that copy (the output folder must be visible to every worker).
     check
         Check the scenarios and overrides against the FMUs first (:func:`check_sweep`).
     retry_failed
@@ -613,9 +651,10 @@ def run_sweep(
     t0 = time.perf_counter()
     out = Path(out_dir).resolve()
     out.mkdir(parents=True, exist_ok=True)
-    nominals = check_sweep(spec, fmu_dir) if check else {}
     if fmu_dir is not None:
-        spec.fmu_dir = Path(fmu_dir).resolve()
+        fmu_dir = snapshot_fmus(Path(fmu_dir), out)
+        spec.fmu_dir = fmu_dir
+    nominals = check_sweep(spec, fmu_dir) if check else {}
     cases = spec.cases(out, nominals)
     store = ResultStore(out)
     (out / "sweep.toml").write_text(spec.text, encoding="utf-8")

@@ -121,6 +121,8 @@ class CaseSpec:
     """One case of a sweep: a base scenario, its overrides, and where its output goes.
 
     Everything is plain data (paths as strings) so that it travels to any Dask worker.
+    ``scenario_text`` is the base scenario as it was when the sweep was expanded (the case runs
+    that text; ``scenario`` is its path, for relative paths inside it).
     """
 
     case_id: str
@@ -138,6 +140,7 @@ class CaseSpec:
     grid_point: int
     plant: str = "plant"
     reference: str = "source"
+    scenario_text: str = ""
 
 
 @dataclass
@@ -229,7 +232,10 @@ class SweepSpec:
         grid_values = [p.values for p in grid]
         for scen in self.scenarios:
             # A changed base scenario changes its cases' ids (resume re-runs them).
-            scen_hash = hashlib.sha256(Path(scen).read_bytes()).hexdigest()
+            # Each case carries the scenario's text: a file edited during the sweep does not
+            # change the cases already sent.
+            scen_text = Path(scen).read_text(encoding="utf-8")
+            scen_hash = hashlib.sha256(scen_text.encode()).hexdigest()
             for gp, combo in enumerate(itertools.product(*grid_values)):
                 for s in range(n_samples):
                     params: dict[str, Any] = {}
@@ -268,6 +274,7 @@ class SweepSpec:
                             case_id=case_id,
                             index=index,
                             scenario=str(scen),
+                            scenario_text=scen_text,
                             overrides=overrides,
                             parameters={"scenario": scen.stem, **params},
                             stop=stop,
