@@ -443,6 +443,11 @@ class LogClient:
         if in_process:
             self.sink = McapSink(header)
             return
+        import tempfile
+
+        # The writer's error output goes to a file, not a pipe nobody reads while running
+        # (a full pipe would block the writer).
+        self._errfile = tempfile.TemporaryFile()
         env = dict(os.environ)
         pkg_root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
         env["PYTHONPATH"] = pkg_root + (os.pathsep + env["PYTHONPATH"]
@@ -450,7 +455,7 @@ class LogClient:
         self.proc = subprocess.Popen(
             [sys.executable, "-m", "runner.mcap_log"],
             stdin=subprocess.PIPE,
-            stderr=subprocess.PIPE,
+            stderr=self._errfile,
             env=env,
             bufsize=0,
             start_new_session=False,
@@ -487,11 +492,12 @@ class LogClient:
             mv = mv[n:]
 
     def _stderr(self) -> str:
-        if self.proc is None or self.proc.stderr is None:
+        if self.proc is None:
             return ""
         try:
             self.proc.wait(timeout=5)
-            return self.proc.stderr.read().decode("utf-8", "replace").strip()
+            self._errfile.seek(0)
+            return self._errfile.read().decode("utf-8", "replace").strip()[-2000:]
         except Exception:
             return ""
 
@@ -557,7 +563,9 @@ class LogClient:
         except subprocess.TimeoutExpired:
             self.proc.kill()
             raise RunError("the log writer process did not finish in time") from None
-        err = self.proc.stderr.read().decode("utf-8", "replace").strip() if self.proc.stderr else ""
+        self._errfile.seek(0)
+        err = self._errfile.read().decode("utf-8", "replace").strip()[-2000:]
+        self._errfile.close()
         self.proc = None
         if rc != 0:
             raise RunError(f"the log writer process failed (exit {rc}): {err}")
