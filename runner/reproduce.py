@@ -206,9 +206,11 @@ def reproduce(
     print(f"FMUs ready in {fmu_dir} ({len(built)})", flush=True)
 
     t0 = time.perf_counter()
+    # The main runs also measure the errors online at full rate, so that the step study can
+    # take them as its entry at the scenarios' own step instead of running them again.
     main_jobs = [
         {"case": c, "controller": k, "log_path": runs_dir / f"case{c}_{k}.mcap",
-         "fmu_dir": fmu_dir, "stop_time": stop_time}
+         "fmu_dir": fmu_dir, "stop_time": stop_time, "track_window": window}
         for c in CASES for k in CONTROLLERS
     ]  # fmt: skip
     outcomes = run_many(main_jobs, workers, _progress)
@@ -238,13 +240,17 @@ def reproduce(
     stab = None
     if stability:
         steps = stability_steps or report.DEFAULT_STABILITY_STEPS
+        done = {(o.case, o.controller, o.step): o for o in outcomes}
+        cells = [(k, c, h) for k in CONTROLLERS for c in CASES for h in steps]
         stab_jobs = [
             {"case": c, "controller": k, "log_path": None, "fmu_dir": fmu_dir,
              "stop_time": stop_time, "step": h, "track_window": window}
-            for k in CONTROLLERS for c in CASES for h in steps
+            for k, c, h in cells if (c, k, h) not in done
         ]  # fmt: skip
-        print(f"step study: {len(stab_jobs)} runs", flush=True)
-        stab = run_many(stab_jobs, workers, _progress)
+        print(f"step study: {len(stab_jobs)} runs ({len(cells) - len(stab_jobs)} taken from "
+              "the main runs)", flush=True)  # fmt: skip
+        new = iter(run_many(stab_jobs, workers, _progress))
+        stab = [done.get((c, k, h)) or next(new) for k, c, h in cells]
 
     summary = report.write_all(
         out_dir=out_dir, outcomes=outcomes, data=data, metrics=metrics, window=window,
