@@ -123,7 +123,7 @@ class ProgressBar(Observer):
 
         n = ex.system.n_steps
         self.every = max(1, n // 500)
-        self.bar = tqdm(total=n, unit="step", file=sys.stderr, dynamic_ncols=True,
+        self.bar = tqdm(total=n, unit="step", file=sys.stderr, mininterval=0.25,
                         desc=ex.system.scenario_path.name if ex.system.scenario_path else "run",
                         leave=False)
         self.done = 0
