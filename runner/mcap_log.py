@@ -108,19 +108,20 @@ def _make_encoder() -> Callable[[Any], bytes]:
 
 
 def _row_builder(fields: list[dict[str, Any]]) -> Callable[[list[float]], dict[str, Any]]:
-    """Compile ``row -> {"q": row[0:3], ...}`` for one channel (row in channel order)."""
+    """Compile ``row -> {"q": row[4:7], ...}`` for one channel from a whole state row."""
     parts = []
-    pos = 0
     for f in fields:
-        n = f["n"]
+        slots = [int(s) for s in f["slots"]]
+        integer = f["json"] == "integer"
         if f["vector"]:
-            expr = f"r[{pos}:{pos + n}]"
-            if f["json"] == "integer":
-                expr = f"[int(x) for x in {expr}]"
+            if not integer and slots == list(range(slots[0], slots[0] + len(slots))):
+                expr = f"r[{slots[0]}:{slots[0] + len(slots)}]"
+            else:
+                cast = "int" if integer else ""
+                expr = "[" + ", ".join(f"{cast}(r[{s}])" for s in slots) + "]"
         else:
-            expr = f"int(r[{pos}])" if f["json"] == "integer" else f"r[{pos}]"
+            expr = f"int(r[{slots[0]}])" if integer else f"r[{slots[0]}]"
         parts.append(f"{f['key']!r}: {expr}")
-        pos += n
     src = "lambda r: {" + ", ".join(parts) + "}"
     return eval(src, {"__builtins__": {"int": int}})
 
@@ -239,7 +240,7 @@ class McapSink:
             self.fast = _FastChunkBuilder()
             self.writer._Writer__chunk_builder = self.fast
         self.dumps = _make_encoder()
-        self.channels: list[tuple[int, np.ndarray, Callable[[list[float]], dict[str, Any]]]] = []
+        self.channels: list[tuple[int, Callable[[list[float]], dict[str, Any]]]] = []
         for ch in header["channels"]:
             sid = self.writer.register_schema(
                 name=ch["schema"]["title"], encoding="jsonschema",
@@ -249,8 +250,7 @@ class McapSink:
                 topic=ch["topic"], message_encoding="json", schema_id=sid,
                 metadata={"instance": ch["instance"], "model": ch["model"]},
             )
-            perm = np.asarray([s for f in ch["fields"] for s in f["slots"]], dtype=np.intp)
-            self.channels.append((cid, perm, _row_builder(ch["fields"])))
+            self.channels.append((cid, _row_builder(ch["fields"])))
         sid = self.writer.register_schema(
             name=EVENT_SCHEMA["title"], encoding="jsonschema",
             data=json.dumps(EVENT_SCHEMA).encode(),
@@ -276,8 +276,8 @@ class McapSink:
         dumps = self.dumps
         tlist = times.tolist()
         finite = bool(np.isfinite(rows).all())
-        for cid, perm, build in self.channels:
-            sub = rows[:, perm].tolist()
+        sub = rows.tolist()
+        for cid, build in self.channels:
             if finite:
                 for t, r in zip(tlist, sub, strict=True):
                     add(cid, t, dumps(build(r)), t)
@@ -294,8 +294,8 @@ class McapSink:
             return
         finite = bool(np.isfinite(rows).all())
         per_channel = []
-        for cid, perm, build in self.channels:
-            sub = rows[:, perm].tolist()
+        sub = rows.tolist()
+        for cid, build in self.channels:
             if finite:
                 datas = [dumps(build(r)) for r in sub]
             else:
@@ -311,7 +311,7 @@ class McapSink:
             st.message_start_time = tlist[0]
         st.message_start_time = min(st.message_start_time, min(tlist))
         st.message_end_time = max(st.message_end_time, max(tlist))
-        for cid, _perm, _build in self.channels:
+        for cid, _build in self.channels:
             st.channel_message_counts[cid] += n
         st.message_count += n * len(self.channels)
         self.writer._Writer__maybe_finalize_chunk()
