@@ -7,7 +7,8 @@ Run from the repository root (builds the FMUs into build/fmus if needed)::
 
 1. Speedup: the same 8 PID cases (case 2, 3 s at h = 1 ms, masses +-20 %) on a LocalCluster of
    1 worker, then of 2 workers (one thread each); wall time from submission to the last
-   result, the cluster's start excluded. Needs two idle cores to reach 2x.
+   result, the cluster's start excluded. Needs two idle cores to reach 2x; below 1.8x, a
+   control run (1 s CPU-bound cases without FMUs) shows what the machine allowed.
 2. Endurance: 200 short cases (0.05 s) through one worker, first run in the worker process
    itself (``recycle_after = 0``), then in a child process recycled every 50 cases (the
    default); prints the resident memory of the process that ran the cases after case 10 and
@@ -70,6 +71,58 @@ def timed_sweep(spec: SweepSpec, out: Path, workers: int, fmu_dir: Path) -> tupl
         cluster.close()
 
 
+def burn(case: Any) -> dict[str, Any]:
+    """A control case: one second of pure-Python CPU work, no FMU."""
+    t0 = time.process_time()
+    x = 0
+    while time.process_time() - t0 < 1.0:
+        x += 1
+    return {"status": "ok"}
+
+
+def control(tmp: Path, cases: int) -> float:
+    """The same dispatch with 1 s CPU-bound cases: what this machine allows right now."""
+    (tmp / "control.toml").write_text("# no scenario: the control cases do not run one\n")
+    times = {}
+    for workers in (1, 2):
+        data = {
+            "sweep": {"scenario": "control.toml", "samples": cases},
+            "parameter": [{"name": "x.y", "distribution": "uniform", "low": 0.0, "high": 1.0}],
+        }
+        spec = parse_sweep(data, tmp / "control_sweep.toml")
+        from distributed import Client, LocalCluster
+
+        cluster = LocalCluster(
+            n_workers=workers,
+            processes=True,
+            threads_per_worker=1,
+            dashboard_address=":0",
+            silence_logs=40,
+        )
+        client = Client(cluster)
+        try:
+            client.wait_for_workers(workers)
+            t0 = time.perf_counter()
+            run_sweep(
+                spec,
+                tmp / f"control{workers}",
+                client=client,
+                runner=burn,
+                check=False,
+                progress=False,
+            )
+            times[workers] = time.perf_counter() - t0
+        finally:
+            client.close()
+            cluster.close()
+    ratio = times[1] / times[2]
+    print(
+        f"  control ({cases} x 1 s of CPU, no FMU): 1 worker {times[1]:.2f} s, 2 workers "
+        f"{times[2]:.2f} s, speedup {ratio:.2f}x; {load_note()}"
+    )
+    return ratio
+
+
 def load_note() -> str:
     """The 1-minute load average and core count (is the machine idle?)."""
     one, _, _ = os.getloadavg()
@@ -128,6 +181,8 @@ def main() -> int:
         tmp = Path(t)
         if not args.no_speedup:
             ok = speedup(fmu_dir, tmp, args.cases, args.stop) >= 1.8
+            if not ok:
+                control(tmp, args.cases)
         if not args.no_endurance:
             endurance(fmu_dir, tmp, args.endurance_cases)
     return 0 if ok else 1
