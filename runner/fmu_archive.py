@@ -114,6 +114,45 @@ def model_description_stream(path: str | os.PathLike[str]) -> io.BytesIO:
     return io.BytesIO(read_model_description_bytes(path))
 
 
+OWNER_FILE = ".robocosim-owner"
+
+
+def _process_start(pid: int) -> float | None:
+    try:
+        import psutil
+
+        return float(psutil.Process(pid).create_time())
+    except Exception:
+        return None
+
+
+def _write_owner(root: Path) -> None:
+    start = _process_start(os.getpid())
+    (root / OWNER_FILE).write_text(f"{os.getpid()} {start!r}\n")
+
+
+def reap_stale(prefix: str = "robocosim-fmu-") -> int:
+    """Remove extraction folders left by processes that died without cleaning up (SIGKILL).
+
+    Only folders carrying an owner file whose process (pid and start time) no longer exists
+    are removed. Returns how many were removed.
+    """
+    removed = 0
+    for d in Path(tempfile.gettempdir()).glob(prefix + "*"):
+        owner = d / OWNER_FILE
+        try:
+            pid_text, start_text = owner.read_text().split()
+            pid, start = int(pid_text), float(start_text)
+        except (OSError, ValueError):
+            continue
+        alive = _process_start(pid)
+        if alive is not None and abs(alive - start) < 1.0:
+            continue
+        shutil.rmtree(d, ignore_errors=True)
+        removed += 1
+    return removed
+
+
 def extract_fmu(
     path: str | os.PathLike[str],
     size_limit: int = DEFAULT_SIZE_LIMIT,
@@ -142,13 +181,17 @@ def extract_fmu(
         The extraction folder (mode 0700). The caller removes it (``shutil.rmtree``).
     """
     infos = check_archive(path, size_limit, member_limit)
+    reap_stale(prefix)
     root = Path(tempfile.mkdtemp(prefix=prefix)).resolve()
     os.chmod(root, 0o700)
+    _write_owner(root)
     written = 0
     try:
         with zipfile.ZipFile(path) as zf:
             for info in infos:
                 rel = PurePosixPath(info.filename.replace("\\", "/"))
+                if rel.parts == (OWNER_FILE,):
+                    raise UnsafeArchiveError(f"refused: member name {OWNER_FILE!r} is reserved")
                 target = (root / Path(*rel.parts)) if rel.parts else root
                 target_resolved = target.resolve()
                 if target_resolved != root and root not in target_resolved.parents:

@@ -6,6 +6,7 @@ import os
 import signal
 import subprocess
 import sys
+import tempfile
 import time
 from pathlib import Path
 
@@ -88,6 +89,16 @@ def test_sigkill_leaves_a_recoverable_file(scenario, tmp_path: Path) -> None:
     time.sleep(0.3)
     os.killpg(proc.pid, signal.SIGKILL)  # master and writer process together
     proc.wait(timeout=30)
+    # its FMU extraction folder is left behind, and reaped by the next run on this machine
+    from runner.fmu_archive import OWNER_FILE, reap_stale
+
+    tmp = Path(tempfile.gettempdir())
+    mine = [d for d in tmp.glob("robocosim-fmu-*")
+            if (d / OWNER_FILE).is_file()
+            and (d / OWNER_FILE).read_text().split()[0] == str(proc.pid)]
+    assert mine
+    reap_stale()
+    assert not any(d.exists() for d in mine)
     reader = LogReader(log)
     assert reader.recovered
     t, x = reader.signal("d.x")
