@@ -8,11 +8,14 @@ sampling-step study; the PID amplitude study always runs (it is cheap).
 
 from __future__ import annotations
 
+import ctypes
 import json
 import math
 import multiprocessing
 import os
 import platform
+import signal
+import sys
 import time
 from collections.abc import Callable
 from concurrent.futures import ProcessPoolExecutor, as_completed
@@ -118,6 +121,21 @@ def run_one(
     )  # fmt: skip
 
 
+def _die_with_parent() -> None:
+    """Pool initializer: on Linux, a worker gets SIGTERM when the reproducing process dies.
+
+    Without it, killing ``robocosim reproduce`` leaves its workers running their 90 s
+    co-simulations to the end.
+    """
+    if not sys.platform.startswith("linux"):
+        return
+    try:
+        libc = ctypes.CDLL(None, use_errno=True)
+        libc.prctl(1, signal.SIGTERM, 0, 0, 0)  # 1 = PR_SET_PDEATHSIG
+    except (OSError, AttributeError):
+        pass
+
+
 def run_many(
     jobs: list[dict[str, Any]],
     workers: int,
@@ -135,7 +153,9 @@ def run_many(
     # spawn, not fork: the parent holds threads (log writers, fmpy) whose locks a fork would copy
     # in a locked state, deadlocking the workers.
     ctx = multiprocessing.get_context("spawn")
-    with ProcessPoolExecutor(max_workers=workers, mp_context=ctx) as pool:
+    with ProcessPoolExecutor(
+        max_workers=workers, mp_context=ctx, initializer=_die_with_parent
+    ) as pool:
         futs = {pool.submit(run_one, **kw): i for i, kw in enumerate(jobs)}
         for n, fut in enumerate(as_completed(futs), start=1):
             results[futs[fut]] = fut.result()
