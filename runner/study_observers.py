@@ -49,9 +49,15 @@ class TrackingObserver(Observer):
     def start(self, ex) -> None:
         slots = ex.layout.slots
         self.state = ex.state
-        self.iq = np.array([slots[self.plant][f"q[{j}]"] for j in (1, 2, 3)])
-        self.idq = np.array([slots[self.plant][f"dq[{j}]"] for j in (1, 2, 3)])
-        self.iqd = np.array([slots[self.source][f"qd[{j}]"] for j in (1, 2, 3)])
+        try:
+            self.iq = np.array([slots[self.plant][f"q[{j}]"] for j in (1, 2, 3)])
+            self.idq = np.array([slots[self.plant][f"dq[{j}]"] for j in (1, 2, 3)])
+            self.iqd = np.array([slots[self.source][f"qd[{j}]"] for j in (1, 2, 3)])
+        except KeyError as exc:
+            raise RunError(
+                f"tracking metrics need {self.plant}.q, {self.plant}.dq and {self.source}.qd: "
+                f"missing {exc}"
+            ) from None
         self.step(0, ex.t0_ns)
 
     def step(self, k: int, t_ns: int) -> None:

@@ -46,10 +46,8 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-
 from runner.errors import InputError
-from runner.observers import Observer
+from runner.study_observers import TrackingObserver
 from runner.sweep_config import CaseSpec, SweepSpec
 
 #: The default case runner, as ``module:function`` (resolved on the worker).
@@ -67,72 +65,14 @@ METRIC_COLUMNS = [f"ma_deg[{j}]" for j in JOINTS] + [f"rms_deg[{j}]" for j in JO
 # --------------------------------------------------------------------------------------------
 # one case, on a worker
 # --------------------------------------------------------------------------------------------
-class TrackingMetricsObserver(Observer):
-    """Online Table 3 metrics of ``e = plant.q - reference.qd`` over a window; divergence stop.
-
-    Parameters
-    ----------
-    plant, reference
-        Instance names with outputs ``q`` / ``dq`` and ``qd``.
-    window
-        ``(start, end)`` in seconds, both included.
-    max_angle
-        The run is stopped (failed) once some ``|q|`` exceeds this (rad): a diverged loop
-        gives no useful metric and may take long to produce a non-finite value.
-    """
-
-    def __init__(
-        self,
-        plant: str,
-        reference: str,
-        window: tuple[float, float],
-        max_angle: float = 2 * math.pi,
-    ) -> None:
-        self.plant = plant
-        self.reference = reference
-        self.window_ns = (round(window[0] * 1e9), round(window[1] * 1e9))
-        self.max_angle = max_angle
-        self.ma = np.zeros(len(JOINTS))
-        self.sumsq = np.zeros(len(JOINTS))
-        self.samples = 0
-
-    def start(self, ex: Any) -> None:
-        """Find the slots of ``q`` and ``qd`` in the execution's state vector."""
-        from runner.errors import RunError
-
-        slots = ex.layout.slots
-        try:
-            self.iq = np.array([slots[self.plant][f"q[{j}]"] for j in JOINTS])
-            self.iqd = np.array([slots[self.reference][f"qd[{j}]"] for j in JOINTS])
-        except KeyError as exc:
-            raise RunError(
-                f"sweep metrics need {self.plant}.q and {self.reference}.qd: missing {exc}"
-            ) from None
-        self.state = ex.state
-        self.step(0, ex.t0_ns)
-
-    def step(self, k: int, t_ns: int) -> None:
-        """Accumulate the error at ``t_k`` if it lies in the window."""
-        q = self.state[self.iq]
-        if float(np.max(np.abs(q))) > self.max_angle:
-            from runner.errors import RunError
-
-            raise RunError(f"diverged at t = {t_ns / 1e9:.6g} s: |q| > {self.max_angle:.3g} rad")
-        if self.window_ns[0] <= t_ns <= self.window_ns[1]:
-            e = q - self.state[self.iqd]
-            np.maximum(self.ma, np.abs(e), out=self.ma)
-            self.sumsq += e * e
-            self.samples += 1
-
-    def metrics(self) -> dict[str, float]:
-        """``ma_deg[j]`` and ``rms_deg[j]`` (degrees); empty if no sample fell in the window."""
-        if not self.samples:
-            return {}
-        ma = np.degrees(self.ma)
-        rms = np.degrees(np.sqrt(self.sumsq / self.samples))
-        out = {f"ma_deg[{j}]": float(ma[i]) for i, j in enumerate(JOINTS)}
-        out.update({f"rms_deg[{j}]": float(rms[i]) for i, j in enumerate(JOINTS)})
-        return out
+def metric_columns(obs: TrackingObserver) -> dict[str, float]:
+    """``ma_deg[j]`` and ``rms_deg[j]`` (degrees) of an observer; empty if its window was empty."""
+    m = obs.metrics_deg()
+    if m is None:
+        return {}
+    out = {f"ma_deg[{j}]": float(m[0][i]) for i, j in enumerate(JOINTS)}
+    out.update({f"rms_deg[{j}]": float(m[1][i]) for i, j in enumerate(JOINTS)})
+    return out
 
 
 def run_case(case: CaseSpec) -> dict[str, Any]:
@@ -176,7 +116,7 @@ def run_case(case: CaseSpec) -> dict[str, Any]:
             window = (max(0.0, stop - 10.0), stop)
         if case.log_file:
             Path(case.log_file).parent.mkdir(parents=True, exist_ok=True)
-        obs = TrackingMetricsObserver(case.plant, case.reference, window)
+        obs = TrackingObserver(case.plant, case.reference, window)
         # The log is written in this process: a sweep already keeps every core busy.
         sc.log_file = case.log_file
         system = sc.resolve()
@@ -203,7 +143,7 @@ def run_case(case: CaseSpec) -> dict[str, Any]:
         fmus=fmus,
     )
     if result.status == "ok":
-        metrics = obs.metrics()
+        metrics = metric_columns(obs)
         if not metrics:
             rec.update(
                 status="failed",
