@@ -41,6 +41,7 @@ from typing import Any
 from runner.errors import InputError
 from runner.fmu_archive import UnsafeArchiveError
 from runner.fmu_model import NUMERIC_TYPES, FmuInterface, Variable, read_interface
+from runner.toml_file import read_toml
 
 ALGORITHMS = ("gauss-seidel", "jacobi")
 _NAME = re.compile(r"^[A-Za-z_][A-Za-z0-9_]*$")
@@ -318,16 +319,7 @@ def load_scenario(path: str | os.PathLike[str]) -> Scenario:
         The file is missing or is not valid TOML (the message carries line and column).
     """
     p = Path(path)
-    try:
-        text = p.read_text(encoding="utf-8")
-    except FileNotFoundError:
-        raise InputError(f"{p}: scenario file not found") from None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise InputError(f"{p}: cannot read scenario: {exc}") from None
-    try:
-        data = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as exc:
-        raise InputError(f"{p}: malformed TOML: {exc}") from None
+    data, text = read_toml(p, "scenario file")
     return Scenario(data, p, text)
 
 

@@ -51,7 +51,6 @@ import itertools
 import json
 import math
 import re
-import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -59,6 +58,7 @@ from typing import Any
 import numpy as np
 
 from runner.errors import InputError
+from runner.toml_file import read_toml
 
 _TOP_KEYS = {"description", "sweep", "set", "parameter"}
 _SWEEP_KEYS = {
@@ -419,18 +419,7 @@ def load_sweep(path: str | Path) -> SweepSpec:
         Listing every problem found, each as ``file:line: key: message``.
     """
     p = Path(path)
-    try:
-        text = p.read_text(encoding="utf-8")
-    except FileNotFoundError:
-        raise InputError(f"{p}: sweep file not found") from None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise InputError(f"{p}: cannot read sweep file: {exc}") from None
-    try:
-        data = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as exc:
-        m = re.search(r"line (\d+)", str(exc))
-        where = f"{p}:{m.group(1)}" if m else str(p)
-        raise InputError(f"{where}: malformed TOML: {exc}") from None
+    data, text = read_toml(p, "sweep file")
     return parse_sweep(data, p, text)
 
 
