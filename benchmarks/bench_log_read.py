@@ -77,6 +77,8 @@ def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--horizon", type=float, default=3.0, help="simulated seconds (paper: 90)")
     ap.add_argument("--keep", type=Path, default=None, help="keep the log and exports here")
+    ap.add_argument("--step", type=float, default=None,
+                    help="communication step (s); default: the scenario's")  # fmt: skip
     args = ap.parse_args()
     tmp = tempfile.TemporaryDirectory(prefix="bench-log-read-")
     work = args.keep or Path(tmp.name)
@@ -86,10 +88,14 @@ def main() -> int:
     fmus = build_all(work / "fmus")
     log = work / "case1_ndlc.mcap"
     t0 = time.perf_counter()
-    p = subprocess.run([sys.executable, "-m", "runner.cli", "run",
-                        str(REPO / "scenarios" / "case1_ndlc.toml"), "-o", str(log),
-                        "--stop-time", repr(args.horizon), "--fmu-dir",
-                        str(next(iter(fmus.values())).parent)],
+    # full rate: the paper scenarios log at 1 kHz, the benchmark reads every step
+    cmd = [sys.executable, "-m", "runner.cli", "run",
+           str(REPO / "scenarios" / "case1_ndlc.toml"), "-o", str(log),
+           "--stop-time", repr(args.horizon), "--decimation", "1",
+           "--fmu-dir", str(next(iter(fmus.values())).parent)]  # fmt: skip
+    if args.step is not None:
+        cmd += ["--step", repr(args.step)]
+    p = subprocess.run(cmd,
                        capture_output=True, text=True, cwd=REPO, stdin=subprocess.DEVNULL)
     run_wall = time.perf_counter() - t0
     if p.returncode != 0:

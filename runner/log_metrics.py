@@ -85,6 +85,42 @@ def violations(t: np.ndarray, q: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> 
     return out
 
 
+def _read_pair(path: Path, reader, a: str, b: str) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Times (s) and the values of signals ``a`` and ``b`` (each (n, k)), read in one pass.
+
+    The streaming reader decodes each message once for both signals, which keeps reading a
+    full-rate log for metrics a small fraction of the time the run took to write it.
+    """
+    from runner.export import iter_columns, select_columns
+    from runner.log_stream import LogError, open_log
+
+    try:
+        log = open_log(path, full=False)
+        cols_a = select_columns(log, [a])
+        cols_b = select_columns(log, [b])
+    except (InputError, LogError, OSError, ValueError):
+        # not a robocosim log (no column layout in its metadata): the generic reader
+        t, va = reader.signal(a)
+        tb, vb = reader.signal(b)
+        if va.ndim == 1:
+            va, vb = va[:, None], vb[:, None]
+        if len(t) != len(tb) or not np.array_equal(t, tb):
+            raise InputError(f"{path}: {a} and {b} were not logged on the same times") from None
+        return t, va, vb
+    ts, vs = [], []
+    try:
+        for t_ns, v in iter_columns(log, cols_a + cols_b, None):
+            ts.append(t_ns)
+            vs.append(v)
+    except (LogError, OSError, ValueError) as exc:
+        raise InputError(f"{path}: cannot read {a} and {b}: {exc}") from None
+    if not ts:
+        raise InputError(f"{path}: no messages of {a} and {b} in the log")
+    v = np.concatenate(vs)
+    n = len(cols_a)
+    return np.concatenate(ts) / 1e9, v[:, :n], v[:, n:]
+
+
 def log_metrics(
     path: str | Path,
     window: tuple[float, float] = PAPER_WINDOW,
@@ -137,12 +173,7 @@ def log_metrics(
             raise InputError(f"{path}: no instance {inst!r} (instances: {reader.instances()})")
         if field not in reader.fields(inst):
             raise InputError(f"{path}: {inst} logs no {field!r} (fields: {reader.fields(inst)})")
-    t, q = reader.signal(f"{p_inst}.{p_field}")
-    tr, qd = reader.signal(f"{r_inst}.{r_field}")
-    if q.ndim == 1:
-        q, qd = q[:, None], qd[:, None]
-    if len(t) != len(tr) or not np.array_equal(t, tr):
-        raise InputError(f"{path}: {p_inst} and {r_inst} were not logged on the same times")
+    t, q, qd = _read_pair(path, reader, f"{p_inst}.{p_field}", f"{r_inst}.{r_field}")
     try:
         m = tracking_metrics(t, q - qd, window)
     except ValueError as exc:
