@@ -44,20 +44,27 @@ def mass_matrix(q: Vec3, p: RobotParams) -> tuple[Vec3, Vec3, Vec3]:
     return ((m11, 0.0, 0.0), (0.0, m22, m23), (0.0, m23, m33))
 
 
+def _kinematics(q: Vec3, p: RobotParams) -> tuple[float, float, float, float, float]:
+    """Shared terms of (D.1)-(D.3): s2, s3, s23 and the lever arms r3, r4 of masses m3, m4.
+
+    r3 = l1 + l2 c2 and r4 = r3 + l3 c23 are the distances of the point masses from the axis
+    of joint 1.
+    """
+    l1, l2, l3 = p.lengths
+    s23 = _sin(q[1] + q[2])
+    c23 = _cos(q[1] + q[2])
+    r3 = l1 + l2 * _cos(q[1])
+    return _sin(q[1]), _sin(q[2]), s23, r3, r3 + l3 * c23
+
+
 def mass_matrix_partials(q: Vec3, p: RobotParams) -> tuple:
     """Partial derivatives dM/dq_k of (D.1), k = 1..3, each a 3x3 tuple of rows.
 
     Used for the Christoffel form of the Coriolis matrix and in tests.
     """
-    l1, l2, l3 = p.lengths
+    _, l2, l3 = p.lengths
     _, m3, m4 = p.masses
-    s2 = _sin(q[1])
-    s3 = _sin(q[2])
-    c2 = _cos(q[1])
-    s23 = _sin(q[1] + q[2])
-    c23 = _cos(q[1] + q[2])
-    r3 = l1 + l2 * c2
-    r4 = r3 + l3 * c23
+    s2, s3, s23, r3, r4 = _kinematics(q, p)
     zero = ((0.0, 0.0, 0.0), (0.0, 0.0, 0.0), (0.0, 0.0, 0.0))
     d11_2 = -2.0 * m3 * r3 * l2 * s2 - 2.0 * m4 * r4 * (l2 * s2 + l3 * s23)
     d11_3 = -2.0 * m4 * r4 * l3 * s23
@@ -83,16 +90,10 @@ def coriolis_matrix(q: Vec3, dq: Vec3, p: RobotParams) -> list[list[float]]:
 
 def coriolis_vector(q: Vec3, dq: Vec3, p: RobotParams) -> Vec3:
     """Coriolis/centripetal vector C(q, dq) dq of (D.3), per ``p.coriolis_model``."""
-    l1, l2, l3 = p.lengths
+    _, l2, l3 = p.lengths
     _, m3, m4 = p.masses
-    s2 = _sin(q[1])
-    s3 = _sin(q[2])
-    c2 = _cos(q[1])
-    s23 = _sin(q[1] + q[2])
-    c23 = _cos(q[1] + q[2])
+    s2, s3, s23, r3, r4 = _kinematics(q, p)
     d1, d2, d3 = dq
-    r3 = l1 + l2 * c2
-    r4 = r3 + l3 * c23
     l23s3 = m4 * l2 * l3 * s3
     v1 = (
         -2.0 * m3 * r3 * l2 * s2 * d2 * d1
