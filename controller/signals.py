@@ -39,21 +39,28 @@ class SineVector:
             value = getattr(self, name)
             if len(value) != 3 or not all(math.isfinite(float(v)) for v in value):
                 raise ValueError(f"SineVector.{name}={value!r}: expected 3 finite numbers")
+        # per joint: angular frequency, phase, offset and the amplitudes of y, dy, ddy (the
+        # signal is evaluated every communication step)
+        terms = []
+        for i in range(3):
+            w = 2.0 * math.pi * float(self.frequency[i])
+            a = float(self.amplitude[i])
+            terms.append((w, float(self.phase[i]), float(self.offset[i]), a, a * w, -a * w * w))
+        object.__setattr__(self, "_terms", tuple(terms))
 
     def evaluate(self, t: float) -> tuple[Vec3, Vec3, Vec3]:
         """Value, first and second time derivative at time ``t`` (s)."""
-        y = [0.0, 0.0, 0.0]
-        dy = [0.0, 0.0, 0.0]
-        ddy = [0.0, 0.0, 0.0]
-        for i in range(3):
-            w = 2.0 * math.pi * self.frequency[i]
-            a = self.amplitude[i]
-            arg = w * t + self.phase[i]
-            s = math.sin(arg)
-            y[i] = self.offset[i] + a * s
-            dy[i] = a * w * math.cos(arg)
-            ddy[i] = -a * w * w * s
-        return (y[0], y[1], y[2]), (dy[0], dy[1], dy[2]), (ddy[0], ddy[1], ddy[2])
+        sin, cos = math.sin, math.cos
+        (w1, p1, o1, a1, b1, c1), (w2, p2, o2, a2, b2, c2), (w3, p3, o3, a3, b3, c3) = (
+            self._terms  # type: ignore[attr-defined]
+        )
+        x1, x2, x3 = w1 * t + p1, w2 * t + p2, w3 * t + p3
+        s1, s2, s3 = sin(x1), sin(x2), sin(x3)
+        return (
+            (o1 + a1 * s1, o2 + a2 * s2, o3 + a3 * s3),
+            (b1 * cos(x1), b2 * cos(x2), b3 * cos(x3)),
+            (c1 * s1, c2 * s2, c3 * s3),
+        )
 
 
 DEFAULT_AMPLITUDE = math.radians(50.0)  # DESIGN §5: the paper does not state A

@@ -10,9 +10,11 @@ Conventions (DESIGN §4):
 - Parameters come from the fields of the math's frozen dataclasses: a 3-tuple field ``k0``
   becomes ``k0[1..3]``; ``unit`` and ``description`` come from the field metadata and the
   default is the start value. A field added to a dataclass appears in the FMU by itself.
-- Outputs are computed lazily by the subclass' :meth:`RobocosimSlave._compute_outputs` and
-  cached until an input or parameter changes or a step is done, so a controller's torque is a
-  direct feedthrough of the inputs set at the current communication point.
+- Outputs are computed lazily, one output vector at a time, by the subclass'
+  :meth:`RobocosimSlave._compute_output`, and cached until an input or parameter changes or a
+  step is done: a controller's torque is a direct feedthrough of the inputs set at the current
+  communication point, and an output nobody reads (a diagnostic, the plant's ``v``) costs
+  nothing.
 - Errors never raise into pythonfmu (a Python exception there becomes fmi2Fatal and destroys the
   instance). A rejected value or a failed call is logged with status ``error`` and the FMU's
   loader (``fmus/native/pythonfmu_shim.c``) turns that into an fmi2Error return.
@@ -92,33 +94,40 @@ class RobocosimSlave(Fmi2Slave):
     """Base class of the five FMUs (see the module docstring for the conventions).
 
     Subclasses declare ports and parameters in ``__init__`` (after calling this one) and
-    implement :meth:`_build_model`, :meth:`_compute_outputs` and :meth:`_step`, and
+    implement :meth:`_build_model`, :meth:`_compute_output` and :meth:`_step`, and
     :meth:`_model_state` / :meth:`_restore_model_state` for fmi2Get/SetFMUstate.
     """
 
-    #: Whether doStep must evaluate the outputs at t_k first (controllers: advance() uses the
-    #: intermediates of the last compute()).
-    compute_before_step = False
+    #: The output doStep must evaluate at t_k first, if any (controllers: advance() uses the
+    #: intermediates of the compute() behind their torque).
+    step_needs_output: str | None = None
 
     def __init__(self, **kwargs: Any) -> None:
         super().__init__(**kwargs)
         self._values: dict[str, Any] = {}  # parameters and inputs, by FMI name
         self._kinds: dict[str, str] = {}  # name -> "parameter" | "input"
         self._choices: dict[str, tuple[str, ...]] = {}
-        self._outputs: dict[str, Any] | None = None  # cache of _compute_outputs()
+        self._outputs: dict[str, tuple] = {}  # output vectors computed since the last change
         self._model: Any = None
         self._model_dirty = True  # a parameter changed since the model was built
         self._initialized = False  # exitInitializationMode done
         self._failed = False  # the model could not be built from the parameters
         self.time = 0.0
-        # Fast paths of fmi2GetReal/fmi2SetReal (see get_real/set_real): value reference ->
-        # (output name, index) and value reference -> input name.
+        self._output_names: list[str] = []  # output vectors, in declaration order
+        self._vector_keys: dict[str, tuple[str, str, str]] = {}  # name -> FMI names of its entries
+        # Fast paths of fmi2GetReal/GetBoolean/SetReal (see get_real/set_real): value reference
+        # -> (output name, index) and value reference -> input name, and per list of value
+        # references the host asks for, the plan resolved from them.
         self._real_outputs: dict[int, tuple[str, int]] = {}
+        self._bool_outputs: dict[int, tuple[str, int]] = {}
         self._real_inputs: dict[int, str] = {}
+        self._get_plans: dict[tuple[bool, tuple[int, ...]], list[tuple[str, Any]]] = {}
+        self._set_plans: dict[tuple[int, ...], list[str] | None] = {}
 
     # ---- declaration helpers ------------------------------------------------------------
     def add_vector_input(self, name: str, unit: str, description: str, start: Vec3 = (0, 0, 0)):
         """Declare inputs ``name[1..3]`` (continuous Real)."""
+        self._vector_keys[name] = tuple(vector_names(name))
         for i, full in enumerate(vector_names(name)):
             self._add_value(full, float(start[i]), "input")
             var = UnitReal(
@@ -134,10 +143,11 @@ class RobocosimSlave(Fmi2Slave):
             self._real_inputs[var.value_reference] = full
 
     def add_vector_output(self, name: str, unit: str, description: str, kind: type = float) -> None:
-        """Declare outputs ``name[1..3]``, read from ``_compute_outputs()[name]``.
+        """Declare outputs ``name[1..3]``, computed by ``_compute_output(name)``.
 
         ``kind=bool`` declares discrete Boolean outputs; ``float`` continuous Reals.
         """
+        self._output_names.append(name)
         for i, full in enumerate(vector_names(name)):
             getter = functools.partial(self._output_value, name, i)
             if kind is bool:
@@ -158,8 +168,8 @@ class RobocosimSlave(Fmi2Slave):
                     getter=getter,
                 )
             self.register_variable(var)
-            if kind is not bool:
-                self._real_outputs[var.value_reference] = (name, i)
+            outputs = self._bool_outputs if kind is bool else self._real_outputs
+            outputs[var.value_reference] = (name, i)
 
     def add_parameter(
         self,
@@ -201,6 +211,7 @@ class RobocosimSlave(Fmi2Slave):
             description = meta.get("description", f.name)
             name = prefix + f.name
             if isinstance(default, tuple):
+                self._vector_keys[name] = tuple(vector_names(name))
                 for i, full in enumerate(vector_names(name)):
                     self.add_parameter(
                         full, float(default[i]), unit, f"{description} (joint {i + 1})"
@@ -223,8 +234,11 @@ class RobocosimSlave(Fmi2Slave):
 
     def vector(self, name: str) -> Vec3:
         """Current value of the input or parameter vector ``name[1..3]``."""
+        keys = self._vector_keys.get(name)
+        if keys is None:
+            keys = self._vector_keys[name] = tuple(vector_names(name))
         v = self._values
-        return (v[f"{name}[1]"], v[f"{name}[2]"], v[f"{name}[3]"])
+        return (v[keys[0]], v[keys[1]], v[keys[2]])
 
     # ---- values -------------------------------------------------------------------------
     def _add_value(self, name: str, value: Any, kind: str) -> None:
@@ -251,41 +265,55 @@ class RobocosimSlave(Fmi2Slave):
             return
         if self._values[name] != value:
             self._values[name] = value
-            self._outputs = None
+            self._outputs = {}
             if kind == "parameter":
                 self._model_dirty = True
 
     def _output_value(self, name: str, index: int) -> Any:
-        outputs = self._current_outputs()
-        if outputs is None:
+        vec = self._output(name)
+        if vec is None:
             return math.nan
         try:
-            return outputs[name][index]
-        except (KeyError, IndexError):
+            return vec[index]
+        except IndexError:
             self.log_error(f"output '{name}[{index + 1}]' is not computed by the model")
             return math.nan
 
-    def _current_outputs(self) -> dict[str, Any] | None:
-        if self._outputs is None:
-            if not self._ensure_model():
-                return None
-            try:
-                outputs = self._compute_outputs()
-            except Exception as exc:
-                self.log_error(f"computing the outputs failed: {type(exc).__name__}: {exc}")
-                return None
-            for name, values in outputs.items():
-                # a sum of finite floats is finite unless it overflows: check each value only
-                # when the cheap test fails
-                if math.isfinite(sum(values)):
-                    continue
-                for i, value in enumerate(values):
-                    if isinstance(value, float) and not math.isfinite(value):
-                        self.log_error(
-                            f"output '{name}[{i + 1}]' is non-finite ({value!r}) at t={self.time}"
-                        )
-            self._outputs = outputs
-        return self._outputs
+    def _output(self, name: str) -> tuple | None:
+        """The output vector ``name`` at the current time and inputs (None if it failed)."""
+        vec = self._outputs.get(name)
+        if vec is not None:
+            return vec
+        if (self._model is None or self._model_dirty) and not self._ensure_model():
+            return None
+        try:
+            computed = self._compute_output(name)
+        except Exception as exc:
+            self.log_error(f"computing output '{name}' failed: {type(exc).__name__}: {exc}")
+            return None
+        total = 0.0
+        for values in computed.values():
+            total += sum(values)
+        # a sum of finite floats is finite unless it overflows: look at each value only then
+        if not math.isfinite(total):
+            self._report_non_finite(computed)
+        self._outputs.update(computed)
+        vec = computed.get(name)
+        if vec is None:
+            self.log_error(f"output '{name}' is not computed by the model")
+        return vec
+
+    def _report_non_finite(self, computed: dict[str, tuple]) -> None:
+        for key, values in computed.items():
+            for i, value in enumerate(values):
+                if isinstance(value, float) and not math.isfinite(value):
+                    self.log_error(
+                        f"output '{key}[{i + 1}]' is non-finite ({value!r}) at t={self.time}"
+                    )
+
+    def _all_outputs(self) -> bool:
+        """Compute every output vector now; False if one of them failed."""
+        return all(self._output(name) is not None for name in self._output_names)
 
     def _ensure_model(self) -> bool:
         """(Re)build the model from the parameters while they may still change."""
@@ -299,46 +327,100 @@ class RobocosimSlave(Fmi2Slave):
                 self.log_error(f"invalid parameters: {type(exc).__name__}: {exc}")
                 return False
             self._model_dirty = False
-            self._outputs = None
+            self._outputs = {}
         return True
 
     # ---- batched value access -------------------------------------------------------------
     # pythonfmu's get_real/set_real call one getter/setter per value reference with type
     # checks; the master moves 15-20 values per FMU per step, so these paths dominated the
     # co-simulation's cost. Same semantics: outputs from one computation of the model at the
-    # current inputs, inputs checked for finiteness; anything else goes the generic way.
-    def get_real(self, vrs: list[int]) -> list[float]:
-        """fmi2GetReal: outputs from the cached computation, other variables as pythonfmu."""
-        out_map = self._real_outputs
-        outputs: dict[str, Any] | None = None
-        values: list[float] = []
+    # current inputs, inputs checked for finiteness; anything else goes the generic way. A host
+    # asks for the same lists of value references every step, so each list is resolved once.
+    _MAX_PLANS = 256  # resolved lists kept per instance (a host with endless new lists)
+
+    def _plan_get(self, boolean: bool, vrs: tuple[int, ...]) -> list[tuple[str, Any]]:
+        """Runs of ``(output, indices)``; ``("", vr)`` for a variable that is no output."""
+        out_map = self._bool_outputs if boolean else self._real_outputs
+        plan: list[tuple[str, Any]] = []
         for vr in vrs:
             where = out_map.get(vr)
             if where is None:
-                values.extend(super().get_real([vr]))
+                plan.append(("", vr))
+            elif plan and plan[-1][0] == where[0]:
+                plan[-1][1].append(where[1])
+            else:
+                plan.append((where[0], [where[1]]))
+        # a whole vector in order is taken as is
+        return [(name, None if name and idx == [0, 1, 2] else idx) for name, idx in plan]
+
+    def _get_values(self, boolean: bool, vrs: list[int]) -> list[Any]:
+        key = (boolean, tuple(vrs))
+        plan = self._get_plans.get(key)
+        if plan is None:
+            if len(self._get_plans) >= self._MAX_PLANS:
+                self._get_plans.clear()
+            plan = self._get_plans[key] = self._plan_get(boolean, key[1])
+        outputs = self._outputs
+        values: list[Any] = []
+        for name, idx in plan:
+            if not name:
+                generic = super().get_boolean if boolean else super().get_real
+                values.extend(generic([idx]))
                 continue
-            if outputs is None:
-                outputs = self._current_outputs()
-                if outputs is None:
-                    outputs = {}
-            vec = outputs.get(where[0])
-            values.append(float(vec[where[1]]) if vec is not None else math.nan)
+            vec = outputs.get(name) or self._output(name)
+            if vec is None:
+                vec = (math.nan,) * 3
+            if idx is None:
+                values.extend(vec)
+            else:
+                values.extend([vec[i] for i in idx])
         return values
+
+    def get_real(self, vrs: list[int]) -> list[float]:
+        """fmi2GetReal: outputs from the cached computation, other variables as pythonfmu."""
+        return self._get_values(False, vrs)
+
+    def get_boolean(self, vrs: list[int]) -> list[bool]:
+        """fmi2GetBoolean: as :meth:`get_real`."""
+        return self._get_values(True, vrs)
 
     def set_real(self, vrs: list[int], values: list[float]) -> None:
         """fmi2SetReal: inputs directly (non-finite values refused), others as pythonfmu."""
+        key = tuple(vrs)
+        names = self._set_plans.get(key, False)
+        if names is False:
+            if len(self._set_plans) >= self._MAX_PLANS:
+                self._set_plans.clear()
+            in_map = self._real_inputs
+            resolved = [in_map.get(vr) for vr in key]
+            names = self._set_plans[key] = None if None in resolved else resolved
+        if names is None or len(values) != len(names):
+            self._set_real_generic(vrs, values)
+            return
+        if not math.isfinite(sum(values)):
+            self._set_real_generic(vrs, values)
+            return
+        store = self._values
+        changed = False
+        for name, value in zip(names, values, strict=True):
+            if store[name] != value:
+                store[name] = value
+                changed = True
+        if changed:
+            self._outputs = {}
+
+    def _set_real_generic(self, vrs: list[int], values: list[float]) -> None:
         in_map = self._real_inputs
         store = self._values
-        isfinite = math.isfinite
         for vr, value in zip(vrs, values, strict=True):
             name = in_map.get(vr)
             if name is None:
                 super().set_real([vr], [value])
-            elif not isfinite(value):
+            elif not math.isfinite(value):
                 self.log_error(f"non-finite value {value!r} for input '{name}' rejected")
             elif store[name] != value:
                 store[name] = value
-                self._outputs = None
+                self._outputs = {}
 
     # ---- FMI hooks ------------------------------------------------------------------------
     @_guarded()
@@ -347,7 +429,7 @@ class RobocosimSlave(Fmi2Slave):
     ) -> None:
         """Record the start time (the model's clock for time-dependent outputs)."""
         self.time = float(start_time)
-        self._outputs = None
+        self._outputs = {}
 
     @_guarded()
     def exit_initialization_mode(self) -> None:
@@ -356,25 +438,32 @@ class RobocosimSlave(Fmi2Slave):
         self._model = None
         if self._ensure_model():
             self._initialized = True
-            self._current_outputs()
+            self._all_outputs()
 
-    @_guarded(default=False)
     def do_step(self, current_time: float, step_size: float) -> bool:
         """Advance the model over [t, t+h] with the inputs held; False (refused) on failure."""
-        if not self._initialized or self._model is None:
-            self.log_error("doStep before a successful fmi2ExitInitializationMode")
+        # Not @_guarded: this runs every step and the wrapper's cost is measurable.
+        try:
+            if not self._initialized or self._model is None:
+                self.log_error("doStep before a successful fmi2ExitInitializationMode")
+                return False
+            if not step_size > 0 or step_size == math.inf:
+                self.log_error(
+                    f"communication step size {step_size!r} must be positive and finite"
+                )
+                return False
+            # The step uses the inputs current at t_k; a controller's compute() must have seen
+            # them (its advance() integrates from the last compute()).
+            needs = self.step_needs_output
+            if needs is not None and self._output(needs) is None:
+                return False
+            self._step(current_time, step_size)
+            self.time = current_time + step_size
+            self._outputs = {}
+            return True
+        except Exception as exc:
+            self.log_error(f"do_step: {type(exc).__name__}: {exc}")
             return False
-        if not (math.isfinite(step_size) and step_size > 0):
-            self.log_error(f"communication step size {step_size!r} must be positive and finite")
-            return False
-        # The step uses the inputs current at t_k; a controller's compute() must have seen
-        # them (its advance() integrates from the last compute()).
-        if self.compute_before_step and self._current_outputs() is None:
-            return False
-        self._step(current_time, step_size)
-        self.time = current_time + step_size
-        self._outputs = None
-        return True
 
     # ---- FMU state ------------------------------------------------------------------------
     def _get_fmu_state(self) -> dict[str, Any]:
@@ -403,7 +492,7 @@ class RobocosimSlave(Fmi2Slave):
                         return
                 self._restore_model_state(copy.deepcopy(state["model"]))
             self._initialized = state["initialized"]
-            self._outputs = None
+            self._outputs = {}
         except Exception as exc:
             self.log_error(f"fmi2SetFMUstate failed: {type(exc).__name__}: {exc}")
 
@@ -411,7 +500,11 @@ class RobocosimSlave(Fmi2Slave):
     def _build_model(self) -> Any:
         raise NotImplementedError
 
-    def _compute_outputs(self) -> dict[str, Any]:
+    def _compute_output(self, name: str) -> dict[str, tuple]:
+        """The output vector ``name`` (3 values) at the current time, inputs and state.
+
+        May return further output vectors computed on the way (they are cached too).
+        """
         raise NotImplementedError
 
     def _step(self, current_time: float, step_size: float) -> None:
@@ -448,7 +541,7 @@ class ControllerSlave(RobocosimSlave):
     params_cls: type
     controller_cls: type
     DIAGNOSTICS: tuple[tuple[str, str, str], ...] = ()
-    compute_before_step = True
+    step_needs_output = "tau"
 
     def __init__(self, **kwargs: Any) -> None:
         super().__init__(**kwargs)
@@ -468,14 +561,17 @@ class ControllerSlave(RobocosimSlave):
     def _build_model(self) -> Any:
         return self.controller_cls(self.dataclass_from_parameters(self.params_cls))
 
-    def _compute_outputs(self) -> dict[str, Any]:
-        tau = self._model.compute(*(self.vector(name) for name, _, _ in REFERENCE_INPUTS))
-        outputs: dict[str, Any] = {"tau": tuple(tau)}
+    def _compute_output(self, name: str) -> dict[str, tuple]:
+        if name == "tau":
+            v = self.vector
+            return {"tau": tuple(self._model.compute(v("q"), v("dq"), v("qd"), v("dqd"),
+                                                     v("ddqd")))}
+        # a diagnostic: of the compute() behind the current torque
+        if self._output("tau") is None:
+            return {}
         diagnostics = self._model.diagnostics()
-        for name, _, _ in self.DIAGNOSTICS:
-            if name in diagnostics:
-                outputs[name] = tuple(float(x) for x in diagnostics[name])
-        return outputs
+        return {key: tuple(float(x) for x in diagnostics[key])
+                for key, _, _ in self.DIAGNOSTICS if key in diagnostics}
 
     def _step(self, current_time: float, step_size: float) -> None:
         self._model.advance(step_size)

@@ -144,6 +144,11 @@ class Slave:
             instanceName=self.name,
         )
         dll = self.fmu.dll
+        if runs_in_this_interpreter(self.iface):
+            # Its code takes the GIL on every call anyway: calling it without releasing the GIL
+            # (ctypes.PyDLL) saves two GIL handoffs per call. Any other FMU is called with the
+            # GIL released, so that its own threads may call back into Python (the logger).
+            dll = ctypes.PyDLL(self.fmu.dll._name, handle=self.fmu.dll._handle)
         self._fn: dict[str, Any] = {}
         for name in ("fmi2GetReal", "fmi2GetInteger", "fmi2GetBoolean", "fmi2SetReal",
                      "fmi2SetInteger", "fmi2SetBoolean"):
@@ -435,6 +440,11 @@ class Slave:
                 check(self, "fmi2DoStep", st, t_ns)
 
         return do_step
+
+
+def runs_in_this_interpreter(iface: Any) -> bool:
+    """Whether the FMU is a pythonfmu FMU: its model runs in the host's Python, under the GIL."""
+    return (iface.generation_tool or "").startswith("PythonFMU")
 
 
 def _name_of(fn: Any) -> str:

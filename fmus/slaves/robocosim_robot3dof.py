@@ -7,7 +7,7 @@ from typing import Any, ClassVar
 
 from pythonfmu import DefaultExperiment
 
-from fmus.slavekit import RobocosimSlave, Vec3
+from fmus.slavekit import RobocosimSlave
 from plant import RobotParams, RobotPlant
 
 
@@ -66,21 +66,25 @@ class Robot3Dof(RobocosimSlave):
             max_step=self._values["max_step"],
         )
 
-    def _compute_outputs(self) -> dict[str, Any]:
+    def _compute_output(self, name: str) -> dict[str, Any]:
         plant: RobotPlant = self._model
-        tau: Vec3 = self.vector("tau")
-        tau_d: Vec3 = self.vector("tau_d")
-        return {
-            "q": plant.q,
-            "dq": plant.dq,
-            "v": plant.lumped_term(tau, tau_d, self.vector("mbar")),
-            "limit_violation": plant.joint_limit_violation(),
-        }
+        if name == "q":
+            return {"q": plant.q}
+        if name == "dq":
+            return {"dq": plant.dq}
+        if name == "v":
+            v = self.vector
+            return {"v": plant.lumped_term(v("tau"), v("tau_d"), v("mbar"))}
+        if name == "limit_violation":
+            return {"limit_violation": plant.joint_limit_violation()}
+        return {}
 
     def _step(self, current_time: float, step_size: float) -> None:
         plant: RobotPlant = self._model
         plant.step(step_size, self.vector("tau"), self.vector("tau_d"))
-        if not all(math.isfinite(x) for x in plant.get_state()):
+        state = plant.get_state()
+        # a sum of finite floats is finite unless it overflows: check each value only then
+        if not math.isfinite(sum(state)) and not all(math.isfinite(x) for x in state):
             raise FloatingPointError(
                 f"the plant state became non-finite over [{current_time}, "
                 f"{current_time + step_size}]"

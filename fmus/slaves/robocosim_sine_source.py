@@ -79,11 +79,11 @@ class SineSource(RobocosimSlave):
     def _build_model(self) -> tuple[SineVector, SineVector]:
         return self._sine("qd"), self._sine("tau_d")
 
-    def _compute_outputs(self) -> dict[str, Any]:
+    def _compute_output(self, name: str) -> dict[str, Any]:
+        # all four at once: they are cheap, and a host reads them together
         reference, disturbance = self._model
         qd, dqd, ddqd = reference.evaluate(self.time)
-        tau_d, _, _ = disturbance.evaluate(self.time)
-        return {"qd": qd, "dqd": dqd, "ddqd": ddqd, "tau_d": tau_d}
+        return {"qd": qd, "dqd": dqd, "ddqd": ddqd, "tau_d": disturbance.evaluate(self.time)[0]}
 
     def _step(self, current_time: float, step_size: float) -> None:
         pass  # stateless: the outputs follow self.time, set by do_step
