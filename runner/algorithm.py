@@ -196,3 +196,20 @@ class Algorithm:
                 a(t_next_ns)
 
         return initialize, step_any
+
+    def build_on_demand(self, slaves: dict[str, Slave]) -> Callable[[int], None] | None:
+        """A closure reading the outputs read only on demand, in order (None if there are none).
+
+        Called after a step, it sees every input at ``t_{k+1}`` set, so its values are the
+        outputs at ``t_{k+1}`` (also the feedthrough ones).
+        """
+        gets = [slaves[n].make_get(slaves[n].get_on_demand) for n in self.order
+                if slaves[n].get_on_demand]
+        if not gets:
+            return None
+
+        def read(t_ns: int) -> None:
+            for g in gets:
+                g(t_ns)
+
+        return read

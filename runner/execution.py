@@ -133,12 +133,15 @@ class Layout:
 
     Every input is there; an output only when it is needed: connected, logged, or monitored
     (joint limits). Reading an output costs a call into the FMU's code, so without a log the
-    master reads only what the connections need.
+    master reads only what the connections need, and an output that is only logged is read
+    only at the steps that are logged (``on_demand[name]``; Gauss-Seidel only, and with a
+    decimation above 1; otherwise it is read with the others).
 
     Per instance, slots are grouped so that each batched FMI transfer is one contiguous slice:
     real outputs read right after ``doStep``, real outputs read at the instance's visit
-    (feedthrough), other outputs, connected real inputs, other inputs. ``feedthrough[name]``
-    lists the outputs read at the visit (all of them when every consumer is visited later).
+    (feedthrough), other outputs, connected real inputs, other inputs, outputs read on demand.
+    ``feedthrough[name]`` lists the outputs read at the visit (all of them when every consumer
+    is visited later).
     """
 
     def __init__(self, system: System, extra: list[str] | None = None) -> None:
@@ -146,6 +149,7 @@ class Layout:
         self.names: list[str] = []
         self.vars: list[tuple[str, Variable]] = []
         self.feedthrough: dict[str, set[str]] = {}
+        self.on_demand: dict[str, set[str]] = {n: set() for n in system.order}
         pos = {n: i for i, n in enumerate(system.order)}
         needed: dict[str, set[str]] = {n: set() for n in system.order}
         for c in system.connections:
@@ -158,9 +162,15 @@ class Layout:
                 needed[inst].update(v.name for v in system.instances[inst].fmu.lookup(var) or [])
         if system.log.path is not None:
             for inst, keys in system.log.fields.items():
-                for key in keys:
-                    needed[inst].update(v.name for v in system.instances[inst].fmu.lookup(key)
-                                        or [])
+                logged = {v.name for key in keys
+                          for v in system.instances[inst].fmu.lookup(key) or []}
+                # Jacobi reads outputs before it sets inputs: read later, a feedthrough output
+                # would differ from the same output logged every step
+                if system.log.decimation > 1 and system.algorithm == "gauss-seidel":
+                    self.on_demand[inst] = {
+                        n for n in logged - needed[inst]
+                        if system.instances[inst].fmu.variables[n].causality == "output"}
+                needed[inst].update(logged)
         for name in system.order:
             spec = system.instances[name]
             iface = spec.fmu
@@ -175,7 +185,12 @@ class Layout:
                        if v.type in NUMERIC_TYPES and (v.causality == "input" or (
                            v.causality == "output" and v.name in needed[name]))]
 
-            def group(v: Variable, ft: set[str] = ft, connected: set[str] = connected) -> int:
+            on_demand = self.on_demand[name]
+
+            def group(v: Variable, ft: set[str] = ft, connected: set[str] = connected,
+                      on_demand: set[str] = on_demand) -> int:
+                if v.name in on_demand:
+                    return 6 if v.type == "Real" else 7
                 if v.causality == "output":
                     late = v.name in ft
                     if v.type == "Real":
@@ -351,9 +366,13 @@ class Execution:
             slots = self.layout.slots[name]
             sl.read_all(self.state, slots)
             connected = {v: src_slot[(name, v)] for (d, v) in src_slot if d == name}
-            sl.bind(self.state, slots, connected, self.layout.feedthrough[name])
+            sl.bind(self.state, slots, connected, self.layout.feedthrough[name],
+                    self.layout.on_demand[name])
         self._init, self._step = self.algorithm.build(self.slaves, s.step_ns / 1e9)
+        self._read_on_demand = self.algorithm.build_on_demand(self.slaves)
         self._init(s.start_ns)
+        if self._read_on_demand is not None:  # t_0 is logged: read them after propagation
+            self._read_on_demand(s.start_ns)
 
     def run(self) -> RunResult:
         """Set up, initialize, step to the stop time, and tear down; always returns a result.
@@ -393,6 +412,9 @@ class Execution:
             calls = [o.step for o in self.observers
                      if type(o).step is not Observer.step and getattr(o, "active", True)]
             t0_ns, h_ns = s.start_ns, s.step_ns
+            # outputs that are only logged: read at the logged steps (before the observers)
+            read_on_demand = self._read_on_demand
+            every = s.log.decimation
             t_loop = time.perf_counter()
             for k in range(1, s.n_steps + 1):
                 t_prev = t0_ns + (k - 1) * h_ns
@@ -401,12 +423,16 @@ class Execution:
                 step(t_prev / 1e9, t_prev, t_ns)
                 self.k = k
                 self.t_ns = t_ns
+                if read_on_demand is not None and k % every == 0:
+                    read_on_demand(t_ns)
                 for c in calls:
                     c(k, t_ns)
                 if stop[0]:
                     raise KeyboardInterrupt
             if stop[0]:
                 raise KeyboardInterrupt
+            if read_on_demand is not None and self.k % every:
+                read_on_demand(self.t_ns)  # the final values are current
         except KeyboardInterrupt:
             status, error = "interrupted", "interrupted (Ctrl-C)"
             self.emit("warning", "interrupted", "master",

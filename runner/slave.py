@@ -312,6 +312,7 @@ class Slave:
         slot: dict[str, int],
         connected_inputs: dict[str, int],
         feedthrough_outputs: set[str],
+        on_demand_outputs: set[str] | frozenset[str] = frozenset(),
     ) -> None:
         """Prepare the batched transfers.
 
@@ -326,14 +327,19 @@ class Slave:
         feedthrough_outputs
             Outputs that depend directly on a connected input: read after this instance's
             inputs are set (Gauss-Seidel), the others right after ``doStep``.
+        on_demand_outputs
+            Outputs read only when asked for (:attr:`get_on_demand`), not every step.
         """
         self.state = state
         outs = [v for v in self.iface.variables.values()
                 if v.causality == "output" and v.name in slot]
+        every = [v for v in outs if v.name not in on_demand_outputs]
         self.get_static, self.get_feedthrough, self.set_inputs, self.gather = [], [], [], []
+        self.get_on_demand: list[_Transfer] = []
         for group, target in (
-            ([v for v in outs if v.name not in feedthrough_outputs], self.get_static),
-            ([v for v in outs if v.name in feedthrough_outputs], self.get_feedthrough),
+            ([v for v in every if v.name not in feedthrough_outputs], self.get_static),
+            ([v for v in every if v.name in feedthrough_outputs], self.get_feedthrough),
+            ([v for v in outs if v.name in on_demand_outputs], self.get_on_demand),
         ):
             for t in ("Real", "Integer", "Enumeration", "Boolean"):
                 vs = [v for v in group if v.type == t]

@@ -13,6 +13,8 @@ import pytest
 from runner.api import run
 from runner.log_reader import LogReader
 
+REPO = Path(__file__).resolve().parents[2]
+
 SYSTEM = """
 connections = ["r.y -> g.u"]
 [simulation]
@@ -147,3 +149,34 @@ def test_fast_chunk_path_equals_mcap_writer(tmp_path: Path, compression: str) ->
         assert len(stats) == 3
     assert out[True] == out[False]
     assert out[True]["/a"][5][1] == {"q": rows[5, :2].tolist(), "b": int(rows[5, 2])}
+
+
+@pytest.mark.parametrize("algorithm", ["gauss-seidel", "jacobi"])
+def test_decimated_log_holds_the_values_of_a_full_rate_log(
+    built_fmus, tmp_path: Path, algorithm: str
+) -> None:
+    """Outputs that are only logged are read at the logged steps only: same values."""
+    from runner.api import load_scenario
+
+    sc = load_scenario(REPO / "scenarios" / "case2_ndlc.toml")
+    sc.fmu_dir = Path(built_fmus["Robot3Dof"]).parent
+    sc.stop = 0.0503  # 503 steps: the last one is not a logged step of the decimated log
+    sc.data["simulation"]["algorithm"] = algorithm
+    logs, finals = {}, {}
+    for dec in (1, 7):
+        sc.data.setdefault("logging", {})["decimation"] = dec
+        logs[dec] = tmp_path / f"dec{dec}.mcap"
+        r = run(sc, log=logs[dec])
+        assert r.ok, r.error
+        finals[dec] = r.final
+    full, dec7 = LogReader(logs[1]), LogReader(logs[7])
+    checked = 0
+    for inst in ("source", "ctrl", "plant"):
+        for field in full.fields(inst):
+            t1, v1 = full.signal(f"{inst}.{field}")
+            t7, v7 = dec7.signal(f"{inst}.{field}")
+            assert np.array_equal(t7, t1[::7])
+            assert np.array_equal(v7, v1[::7]), f"{inst}.{field}"
+            checked += 1
+    assert checked >= 20  # q, dq, v, tau, the diagnostics, the references...
+    assert finals[7] == finals[1]
