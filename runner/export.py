@@ -2,8 +2,9 @@
 
 Layout (fmpy's CSV results): a ``time`` column in seconds, then one column per scalar signal
 named ``instance.variable``, vector elements as ``instance.q[1]``, ``instance.q[2]``, ...
-CSV values are written with ``repr`` (shortest round-tripping form), so reading them back gives
-exactly the logged float64 values; ``nan`` stands for a non-finite value.
+CSV values are written in their shortest round-tripping form (Arrow's CSV writer, like Python's
+``repr``), so reading them back gives exactly the logged float64 values; ``nan``, ``inf`` and
+``-inf`` stand for non-finite values.
 """
 
 from __future__ import annotations
@@ -61,29 +62,27 @@ def select_columns(log: LogStream, patterns: list[str] | None) -> list[Column]:
 
 def iter_columns(log: LogStream, columns: list[Column], window: tuple[int, int] | None
                  ) -> Iterator[tuple[np.ndarray, np.ndarray]]:
-    """Yield ``(t_ns, values)`` batches with ``values[:, j]`` = ``columns[j]``."""
+    """Yield ``(t_ns, values)`` batches with ``values[:, j]`` = ``columns[j]``.
+
+    ``values`` is column-major: each column is one contiguous array (what Arrow takes as is).
+    """
     instances = list(dict.fromkeys(c.instance for c in columns))
     layout = {ch.instance: {c.name: i for i, c in enumerate(ch.columns)}
               for ch in log.data_channels()}
     picks = [(c.instance, layout[c.instance][c.name]) for c in columns]
     for t, blocks in log.iter_frames(instances, window):
-        out = np.empty((len(t), len(columns)))
+        out = np.empty((len(columns), len(t)))
         for j, (inst, i) in enumerate(picks):
-            out[:, j] = blocks[inst][:, i]
-        yield t, out
+            out[j] = blocks[inst][:, i]
+        yield t, out.T
 
 
-def csv_lines(t_ns: np.ndarray, values: np.ndarray) -> str:
-    """CSV rows ``time,v1,v2,...`` with every float as its ``repr`` (exact round trip).
+def _arrow_table(t_ns: np.ndarray, values: np.ndarray, schema):
+    import pyarrow as pa
 
-    The repr of a whole list of lists is one C call; turning its ``"[[a, b], [c, d]]"`` into
-    lines is two replaces, about 5x faster than joining ``repr`` per value.
-    """
-    if len(t_ns) == 0:
-        return ""
-    block = np.column_stack([t_ns / 1e9, values]).tolist()
-    text = repr(block)[2:-2]
-    return text.replace("], [", "\n").replace(", ", ",") + "\n"
+    arrays = [pa.array(t_ns / 1e9)]
+    arrays += [pa.array(np.ascontiguousarray(values[:, j])) for j in range(values.shape[1])]
+    return pa.Table.from_arrays(arrays, schema=schema)
 
 
 @dataclass
@@ -139,41 +138,43 @@ def export(log_path: str | os.PathLike[str], fmt: str = "csv",
     rows = 0
     t_first = t_last = None
     batches = iter_columns(log, cols, win)
+    import pyarrow as pa
+
+    # Arrow writes each float64 in its shortest round-tripping form (as Python's repr does),
+    # so CSV values read back exactly; non-finite values are written as nan, inf, -inf.
+    fields = [pa.field("time", pa.float64(), metadata={"unit": "s"})]
+    fields += [pa.field(c.name, pa.float64(),
+                        metadata={"unit": c.unit, "causality": c.causality,
+                                  "description": c.description}) for c in cols]
+    schema = pa.schema(fields, metadata={"source": Path(log.path).name})
     try:
         if fmt == "csv":
-            with open(tmp, "w", encoding="utf-8", newline="") as f:
-                f.write(",".join(f'"{n}"' for n in ["time", *names]) + "\n")
+            import pyarrow.csv as pacsv
+
+            plain = pa.schema([pa.field(f.name, f.type) for f in schema])
+            with pacsv.CSVWriter(str(tmp), plain) as writer:
                 for t, vals in batches:
-                    f.write(csv_lines(t, vals))
+                    writer.write_table(_arrow_table(t, vals, plain))
                     rows += len(t)
                     t_first = t[0] / 1e9 if t_first is None else t_first
                     t_last = t[-1] / 1e9
         else:
-            import pyarrow as pa
             import pyarrow.parquet as pq
 
-            fields = [pa.field("time", pa.float64(), metadata={"unit": "s"})]
-            fields += [pa.field(c.name, pa.float64(),
-                                metadata={"unit": c.unit, "causality": c.causality,
-                                          "description": c.description}) for c in cols]
-            schema = pa.schema(fields, metadata={"source": Path(log.path).name,
-                                                 "recovery": log.recovery.summary()})
+            pend_t: list[np.ndarray] = []
+            pend_v: list[np.ndarray] = []
+            n_pend = 0
+            # the recovery summary is known after the pass: written as file metadata at the end
             with pq.ParquetWriter(tmp, schema, compression="zstd") as writer:
-                pend_t: list[np.ndarray] = []
-                pend_v: list[np.ndarray] = []
-                n_pend = 0
 
                 def flush() -> None:
                     nonlocal n_pend
-                    if not n_pend:
-                        return
-                    t = np.concatenate(pend_t) / 1e9
-                    v = np.concatenate(pend_v)
-                    arrays = [pa.array(t)] + [pa.array(v[:, j]) for j in range(v.shape[1])]
-                    writer.write_table(pa.Table.from_arrays(arrays, schema=schema))
-                    pend_t.clear()
-                    pend_v.clear()
-                    n_pend = 0
+                    if n_pend:
+                        writer.write_table(_arrow_table(np.concatenate(pend_t),
+                                                        np.concatenate(pend_v), schema))
+                        pend_t.clear()
+                        pend_v.clear()
+                        n_pend = 0
 
                 for t, vals in batches:
                     pend_t.append(t)
@@ -185,6 +186,7 @@ def export(log_path: str | os.PathLike[str], fmt: str = "csv",
                     if n_pend >= batch_rows:
                         flush()
                 flush()
+                writer.add_key_value_metadata({"recovery": log.recovery.summary()})
         os.replace(tmp, path)
     finally:
         if tmp.exists():

@@ -136,12 +136,20 @@ def _die_with_parent() -> None:
         pass
 
 
+#: Relative wall time per step of each controller's closed loop (see timing.md).
+_COST = {"ndlc": 3, "lnd": 2, "pid": 1}
+
+
 def run_many(
     jobs: list[dict[str, Any]],
     workers: int,
     on_done: Callable[[RunOutcome, int, int], None] | None = None,
 ) -> list[RunOutcome]:
-    """Run :func:`run_one` for each keyword dict in ``jobs`` on a process pool, in job order."""
+    """Run :func:`run_one` for each keyword dict in ``jobs`` on a process pool, in job order.
+
+    The longest runs are started first (by the controller's cost per step), so that the pool
+    does not end with one long run on one worker while the others idle.
+    """
     if workers <= 1 or len(jobs) <= 1:
         out = []
         for i, kw in enumerate(jobs):
@@ -156,7 +164,8 @@ def run_many(
     with ProcessPoolExecutor(
         max_workers=workers, mp_context=ctx, initializer=_die_with_parent
     ) as pool:
-        futs = {pool.submit(run_one, **kw): i for i, kw in enumerate(jobs)}
+        first = sorted(range(len(jobs)), key=lambda i: -_COST.get(jobs[i].get("controller"), 0))
+        futs = {pool.submit(run_one, **jobs[i]): i for i in first}
         for n, fut in enumerate(as_completed(futs), start=1):
             results[futs[fut]] = fut.result()
             if on_done:

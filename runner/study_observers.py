@@ -41,8 +41,8 @@ class TrackingObserver(Observer):
         self.window_ns = (round(window[0] * 1e9), round(window[1] * 1e9))
         self.max_angle = max_angle
         self.max_speed = max_speed
-        self.ma = np.zeros(3)
-        self.sumsq = np.zeros(3)
+        self.ma = [0.0, 0.0, 0.0]
+        self.sumsq = [0.0, 0.0, 0.0]
         self.samples = 0
         self.max_abs_q = 0.0
 
@@ -50,36 +50,41 @@ class TrackingObserver(Observer):
         slots = ex.layout.slots
         self.state = ex.state
         try:
-            self.iq = np.array([slots[self.plant][f"q[{j}]"] for j in (1, 2, 3)])
-            self.idq = np.array([slots[self.plant][f"dq[{j}]"] for j in (1, 2, 3)])
-            self.iqd = np.array([slots[self.source][f"qd[{j}]"] for j in (1, 2, 3)])
+            idx = [slots[self.plant][f"q[{j}]"] for j in (1, 2, 3)]
+            idx += [slots[self.plant][f"dq[{j}]"] for j in (1, 2, 3)]
+            idx += [slots[self.source][f"qd[{j}]"] for j in (1, 2, 3)]
         except KeyError as exc:
             raise RunError(
                 f"tracking metrics need {self.plant}.q, {self.plant}.dq and {self.source}.qd: "
                 f"missing {exc}"
             ) from None
+        self.idx = np.array(idx)
         self.step(0, ex.t0_ns)
 
     def step(self, k: int, t_ns: int) -> None:
-        s = self.state
-        q = s[self.iq]
-        aq = float(np.max(np.abs(q)))
+        # Called every step: one gather from the state, the rest in plain floats (numpy on
+        # 3-vectors costs about 1 us per operation).
+        q1, q2, q3, w1, w2, w3, r1, r2, r3 = self.state[self.idx].tolist()
+        aq = max(abs(q1), abs(q2), abs(q3))
         if aq > self.max_abs_q:
             self.max_abs_q = aq
-        if aq > self.max_angle or float(np.max(np.abs(s[self.idq]))) > self.max_speed:
+        if not (aq <= self.max_angle and max(abs(w1), abs(w2), abs(w3)) <= self.max_speed):
             raise DivergedError(
                 f"closed loop diverged at t = {t_ns / 1e9:.6g} s: |q| > {self.max_angle:.3g} rad"
                 f" or |dq| > {self.max_speed:.3g} rad/s"
             )
         if self.window_ns[0] <= t_ns <= self.window_ns[1]:
-            e = q - s[self.iqd]
-            np.maximum(self.ma, np.abs(e), out=self.ma)
-            self.sumsq += e * e
+            ma, sq = self.ma, self.sumsq
+            for j, e in enumerate((q1 - r1, q2 - r2, q3 - r3)):
+                if abs(e) > ma[j]:
+                    ma[j] = abs(e)
+                sq[j] += e * e
             self.samples += 1
 
     def metrics_deg(self) -> tuple[tuple[float, ...], tuple[float, ...]] | None:
         """(MA, RMS) per joint in degrees, or None if no sample fell into the window."""
         if not self.samples:
             return None
-        rms = np.sqrt(self.sumsq / self.samples)
-        return tuple(np.degrees(self.ma).tolist()), tuple(np.degrees(rms).tolist())
+        ma = tuple(math.degrees(x) for x in self.ma)
+        rms = tuple(math.degrees(math.sqrt(x / self.samples)) for x in self.sumsq)
+        return ma, rms
