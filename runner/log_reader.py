@@ -115,7 +115,9 @@ class LogReader:
 
     def instances(self) -> list[str]:
         """Instance names that have a channel."""
-        return [t[1:] for t in self.topics() if t != "/events"]
+        from runner.rows_codec import TOPIC as ROWS_TOPIC
+
+        return [t[1:] for t in self.topics() if t not in ("/events", ROWS_TOPIC)]
 
     def schema(self, topic: str) -> dict[str, Any]:
         """The JSON Schema of a topic's messages."""

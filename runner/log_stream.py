@@ -36,6 +36,7 @@ from typing import Any, BinaryIO
 
 import numpy as np
 
+from runner import rows_codec
 from runner.errors import InputError
 
 MAGIC = b"\x89MCAP0\r\n"
@@ -355,6 +356,8 @@ class LogStream:
         self.recovery = Recovery(size=self.size)
         self._scanned = False
         self.events: list[dict[str, Any]] = []
+        #: the binary copy of the logged values (runner.rows_codec): channel id and columns
+        self.rows_channel: tuple[int, list[str]] | None = None
 
     # -- the record walk ---------------------------------------------------------------------
     def _walk(self, rec: Recovery) -> Iterator[tuple[int, int, bytes, Any]]:
@@ -506,6 +509,15 @@ class LogStream:
         meta = b.string_map()
         if cid in self.channels:
             return
+        if topic == rows_codec.TOPIC:
+            try:
+                cols = json.loads(meta.get("columns", ""))
+            except ValueError:
+                cols = None
+            if enc == "json" and isinstance(cols, list) \
+                    and all(isinstance(c, str) for c in cols):
+                self.rows_channel = (cid, cols)
+            return
         instance = meta.get("instance") or topic.lstrip("/")
         ch = Channel(cid, topic, instance, meta.get("model", ""), self.schemas.get(sid))
         ch.message_encoding_ok = enc == "json"
@@ -585,10 +597,12 @@ class LogStream:
         rec = Recovery(size=self.size)
         events: list[dict[str, Any]] = []
         for msgs in self._records(rec):
+            rows_id = self.rows_channel[0] if self.rows_channel else None
             for cid, t, data in msgs:
                 ch = self.channels.get(cid)
                 if ch is None:
-                    rec.bad_messages += 1
+                    if cid != rows_id:
+                        rec.bad_messages += 1
                     continue
                 ch.messages += 1
                 if ch.t_first is None:
@@ -733,8 +747,15 @@ class LogStream:
         """
         rec = rec if rec is not None else Recovery(size=self.size)
         want = set(instances) if instances is not None else None
+        fast: dict[str, Any] = {}
 
         def wanted_ids() -> set[int] | None:
+            # the binary rows, when they hold every column of the wanted channels
+            plan = self._rows_plan(want)
+            fast.clear()
+            if plan is not None:
+                fast.update(plan)
+                return {self.rows_channel[0]}  # type: ignore[index]
             if want is None:
                 return None
             return {c.id for c in self.channels.values() if c.instance in want}
@@ -747,10 +768,15 @@ class LogStream:
                     g = groups[cid] = ([], [])
                 g[0].append(t)
                 g[1].append(data)
+            rows_id = self.rows_channel[0] if self.rows_channel else None
+            if fast and rows_id in groups:
+                yield from self._rows_blocks(groups.pop(rows_id)[1], fast, window, rec)
+                continue
             for cid, (ts, datas) in groups.items():
                 ch = self.channels.get(cid)
                 if ch is None:
-                    rec.bad_messages += len(ts)
+                    if cid != rows_id:
+                        rec.bad_messages += len(ts)
                     continue
                 if ch.topic == EVENTS_TOPIC or (want is not None and ch.instance not in want):
                     continue
@@ -767,6 +793,43 @@ class LogStream:
         if rec.bad_messages and not any("undecodable" in n for n in rec.notes):
             rec.notes.append(f"{rec.bad_messages} undecodable message(s) dropped")
         self.recovery = rec
+
+    def _rows_plan(self, want: set[str] | None) -> dict[int, np.ndarray] | None:
+        """Per wanted channel id, its columns' positions in the rows channel (or None)."""
+        if self.rows_channel is None:
+            return None
+        where = {name: i for i, name in enumerate(self.rows_channel[1])}
+        plan = {}
+        for ch in self.data_channels():
+            if want is not None and ch.instance not in want:
+                continue
+            if not ch.columns or any(c.name not in where for c in ch.columns):
+                return None
+            plan[ch.id] = np.array([where[c.name] for c in ch.columns], dtype=np.intp)
+        return plan or None
+
+    def _rows_blocks(self, datas: list[bytes], plan: dict[int, np.ndarray],
+                     window: tuple[int, int] | None, rec: Recovery
+                     ) -> Iterator[tuple[Channel, np.ndarray, np.ndarray]]:
+        ncols = len(self.rows_channel[1])  # type: ignore[index]
+        for data in datas:
+            try:
+                t, values = rows_codec.decode(data)
+                if len(t) and values.shape[1] != ncols:
+                    raise ValueError("column count differs from the channel's")
+            except ValueError:
+                rec.bad_messages += 1
+                continue
+            if window is not None:
+                sel = (t >= window[0]) & (t <= window[1])
+                if not sel.all():
+                    t, values = t[sel], values[sel]
+            if not len(t):
+                continue
+            for cid, cols in plan.items():
+                ch = self.channels[cid]
+                ch_rows = values[:, cols]
+                yield ch, t, ch_rows
 
     def iter_frames(self, instances: list[str], window: tuple[int, int] | None = None,
                     rec: Recovery | None = None

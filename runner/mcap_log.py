@@ -36,6 +36,8 @@ from typing import IO, Any
 
 import numpy as np
 
+from runner import rows_codec
+
 _FRAME = struct.Struct("<cQ")
 EVENTS_TOPIC = "/events"
 
@@ -124,6 +126,21 @@ def _row_builder(fields: list[dict[str, Any]]) -> Callable[[list[float]], dict[s
         parts.append(f"{f['key']!r}: {expr}")
     src = "lambda r: {" + ", ".join(parts) + "}"
     return eval(src, {"__builtins__": {"int": int}})
+
+
+def rows_layout(channels: list[dict[str, Any]]) -> tuple[list[str], list[int]]:
+    """Column names (``plant.q[1]``, as the readers name the JSON fields) and state slots of
+    the rows channel: every logged field of every channel, in channel and field order."""
+    names: list[str] = []
+    slots: list[int] = []
+    for ch in channels:
+        for f in ch["fields"]:
+            if f["vector"]:
+                names += [f"{ch['instance']}.{f['key']}[{i}]" for i in range(1, f["n"] + 1)]
+            else:
+                names.append(f"{ch['instance']}.{f['key']}")
+            slots += [int(x) for x in f["slots"]]
+    return names, slots
 
 
 def _clean(obj: Any) -> Any:
@@ -258,6 +275,19 @@ class McapSink:
         self.events_channel = self.writer.register_channel(
             topic=EVENTS_TOPIC, message_encoding="json", schema_id=sid
         )
+        # every logged value once more, one binary message per block (see runner.rows_codec)
+        self.rows_channel: int | None = None
+        if header.get("rows_channel", True) and header["channels"]:
+            names, slots = rows_layout(header["channels"])
+            sid = self.writer.register_schema(
+                name=rows_codec.SCHEMA_NAME, encoding="jsonschema",
+                data=json.dumps(rows_codec.json_schema()).encode(),
+            )
+            self.rows_channel = self.writer.register_channel(
+                topic=rows_codec.TOPIC, message_encoding="json", schema_id=sid,
+                metadata={"columns": json.dumps(names)},
+            )
+            self.rows_slots = np.asarray(slots, dtype=np.intp)
         for name, data in header.get("metadata", []):
             self.writer.add_metadata(name, {k: str(v) for k, v in data.items()})
         self.last_time = 0
@@ -285,7 +315,12 @@ class McapSink:
                 for t, r in zip(tlist, sub, strict=True):
                     add(cid, t, dumps(_clean(build(r))), t)
         if tlist:
+            if self.rows_channel is not None:
+                add(self.rows_channel, tlist[0], self._rows_message(times, rows), tlist[0])
             self.last_time = tlist[-1]
+
+    def _rows_message(self, times: np.ndarray, rows: np.ndarray) -> bytes:
+        return rows_codec.encode(times, rows[:, self.rows_slots])
 
     def _block_fast(self, times: np.ndarray, rows: np.ndarray) -> None:
         dumps = self.dumps
@@ -304,6 +339,8 @@ class McapSink:
         rows_out = [list(x) for x in zip(*per_channel, strict=True)] if per_channel else []
         if not rows_out:
             return
+        if self.rows_channel is not None:  # in the same chunk as the JSON messages
+            rows_out[0].append((self.rows_channel, self._rows_message(times, rows)))
         self.fast.add_rows(tlist, rows_out)  # type: ignore[union-attr]
         st = self.writer._Writer__statistics
         n = len(tlist)
@@ -314,6 +351,9 @@ class McapSink:
         for cid, _build in self.channels:
             st.channel_message_counts[cid] += n
         st.message_count += n * len(self.channels)
+        if self.rows_channel is not None:
+            st.channel_message_counts[self.rows_channel] += 1
+            st.message_count += 1
         self.writer._Writer__maybe_finalize_chunk()
         self.last_time = tlist[-1]
 

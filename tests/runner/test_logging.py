@@ -58,7 +58,8 @@ def test_log_schema_metadata_attachment_paths(scenario, tmp_path: Path,
     assert r.ok, r.error
     reader = LogReader(log)
     assert not reader.recovered
-    assert reader.topics() == ["/d", "/events", "/f", "/g", "/r"]
+    assert reader.topics() == ["/d", "/events", "/f", "/g", "/r", "/robocosim/rows"]
+    assert reader.instances() == ["d", "f", "g", "r"]
     n = 0
     for topic in reader.topics():
         schema = reader.schema(topic)
@@ -144,9 +145,9 @@ def test_fast_chunk_path_equals_mcap_writer(tmp_path: Path, compression: str) ->
         sink.block(times[100:], rows[100:])
         sink.finish()
         reader = LogReader(header["path"])
-        out[fast] = {t: list(reader.messages(t)) for t in ("/a", "/b")}
+        out[fast] = {t: list(reader.messages(t)) for t in ("/a", "/b", "/robocosim/rows")}
         stats = reader._channels  # both files list the same channels
-        assert len(stats) == 3
+        assert len(stats) == 4  # a, b, events, rows
     assert out[True] == out[False]
     assert out[True]["/a"][5][1] == {"q": rows[5, :2].tolist(), "b": int(rows[5, 2])}
 
@@ -180,3 +181,43 @@ def test_decimated_log_holds_the_values_of_a_full_rate_log(
             checked += 1
     assert checked >= 20  # q, dq, v, tau, the diagnostics, the references...
     assert finals[7] == finals[1]
+
+
+def test_rows_channel_holds_exactly_the_json_values(scenario, tmp_path: Path) -> None:
+    """The binary copy of the rows (runner.rows_codec) equals the JSON channels, value for
+    value, and the streaming reader gives the same blocks with and without it."""
+    from runner import rows_codec
+    from runner.export import iter_columns, select_columns
+    from runner.log_stream import open_log
+
+    log = tmp_path / "rows.mcap"
+    r = run(scenario(SYSTEM.replace("DEC", "3")), log=log)
+    assert r.ok, r.error
+    reader = LogReader(log)
+    ts, blocks = [], []
+    for t, msg in reader.messages(rows_codec.TOPIC):
+        raw = json.dumps(msg).encode()
+        bt, values = rows_codec.decode(raw)
+        assert bt[0] == t
+        ts.append(bt)
+        blocks.append(values)
+    t_rows = np.concatenate(ts)
+    values = np.concatenate(blocks)
+    stream = open_log(log)
+    assert stream.rows_channel is not None
+    names = stream.rows_channel[1]
+    assert len(names) == values.shape[1] and len(names) >= 10
+    for j, name in enumerate(names):
+        t_json, v_json = reader.signal(name)
+        assert np.array_equal(np.round(t_json * 1e9).astype(np.int64), t_rows), name
+        assert np.array_equal(v_json, values[:, j], equal_nan=True), name
+    # the reader's fast path (rows) and its JSON path give identical blocks
+    cols = select_columns(stream, None)
+    fast = [(t.copy(), v.copy()) for t, v in iter_columns(stream, cols, (2_000_000, 900_000_000))]
+    stream.rows_channel = None  # as for a log without the channel: JSON only
+    slow = [(t.copy(), v.copy()) for t, v in iter_columns(stream, cols, (2_000_000, 900_000_000))]
+    ft = np.concatenate([t for t, _ in fast])
+    st = np.concatenate([t for t, _ in slow])
+    assert np.array_equal(ft, st) and len(ft) > 100
+    assert np.array_equal(np.concatenate([v for _, v in fast]),
+                          np.concatenate([v for _, v in slow]), equal_nan=True)
