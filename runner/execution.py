@@ -315,6 +315,7 @@ class Execution:
         return {
             "path": str(path),
             "compression": compression,
+            "rows_channel": sysm.log.rows_channel,
             "library": f"robocosim {_version('robocosim')}",
             "n_state": len(self.layout),
             "channels": channels,

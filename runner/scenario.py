@@ -20,6 +20,7 @@ The format is documented in the README ("Running co-simulations"). In short::
     file = "run.mcap"
     decimation = 1
     signals = ["plant", "ctrl.tau"]   # optional; default: every input and output
+    rows_channel = true    # optional; false: no binary copy of the rows (smaller, slower to read)
 
 :func:`load_scenario` parses a file into a :class:`Scenario` (overridable), and
 :meth:`Scenario.resolve` checks everything against the FMUs' model descriptions, collecting
@@ -48,7 +49,7 @@ _NAME = re.compile(r"^[A-Za-z_][A-Za-z0-9_]*$")
 _TOP_KEYS = {"simulation", "instances", "connections", "logging", "events", "description"}
 _SIM_KEYS = {"start", "stop", "step", "algorithm", "order", "fmu_dir"}
 _INST_KEYS = {"fmu", "parameters", "logging_on", "description"}
-_LOG_KEYS = {"file", "decimation", "signals", "enabled", "compression"}
+_LOG_KEYS = {"file", "decimation", "signals", "enabled", "compression", "rows_channel"}
 _EVENT_KEYS = {"limit_signals"}
 #: Environment variable naming the folder where bare FMU names (``fmu = "Robot3Dof"``) are found.
 FMU_DIR_ENV = "ROBOCOSIM_FMU_DIR"
@@ -90,6 +91,8 @@ class LogSpec:
     decimation: int
     fields: dict[str, list[str]]
     compression: str = "zstd"
+    #: also write the /robocosim/rows channel (fast reading by robocosim; about 2/3 more bytes)
+    rows_channel: bool = True
 
 
 @dataclass
@@ -384,6 +387,7 @@ class _Resolver:
                 "file": str(log.path) if log.path else None,
                 "decimation": log.decimation,
                 "fields": log.fields,
+                "rows_channel": log.rows_channel,
             },
         }
         return System(
@@ -671,6 +675,10 @@ class _Resolver:
         if comp not in ("zstd", "lz4", "none"):
             self.err("logging.compression", f"must be zstd, lz4 or none, got {comp!r}")
             comp = "zstd"
+        rows = raw.get("rows_channel", True)
+        if not isinstance(rows, bool):
+            self.err("logging.rows_channel", f"must be true or false, got {rows!r}")
+            rows = True
         fields: dict[str, list[str]] = {}
         for n, spec in instances.items():
             if spec is not None:
@@ -700,7 +708,7 @@ class _Resolver:
                     if vs[0].base not in lst:
                         lst.append(vs[0].base)
                 fields = chosen
-        return LogSpec(path, dec, fields, comp)
+        return LogSpec(path, dec, fields, comp, rows)
 
     def _limits(
         self, raw: Any, instances: dict[str, InstanceSpec | None]

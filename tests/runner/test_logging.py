@@ -221,3 +221,25 @@ def test_rows_channel_holds_exactly_the_json_values(scenario, tmp_path: Path) ->
     assert np.array_equal(ft, st) and len(ft) > 100
     assert np.array_equal(np.concatenate([v for _, v in fast]),
                           np.concatenate([v for _, v in slow]), equal_nan=True)
+
+
+def test_rows_channel_can_be_switched_off(scenario, tmp_path: Path) -> None:
+    from runner.log_stream import open_log
+
+    log = tmp_path / "plain.mcap"
+    text = SYSTEM.replace("DEC", "1").replace("[logging]\n", "[logging]\nrows_channel = false\n")
+    r = run(scenario(text), log=log)
+    assert r.ok, r.error
+    assert "/robocosim/rows" not in LogReader(log).topics()
+    assert open_log(log).rows_channel is None
+    t, u = LogReader(log).signal("g.u")  # the JSON channels as before
+    assert len(t) == 1001 and u[-1] == 1001.0
+
+
+def test_rows_channel_option_must_be_boolean(scenario) -> None:
+    from runner.api import load_scenario
+    from runner.errors import InputError
+
+    text = SYSTEM.replace("DEC", "1").replace("[logging]\n", "[logging]\nrows_channel = 1\n")
+    with pytest.raises(InputError, match=r"logging\.rows_channel: must be true or false"):
+        load_scenario(scenario(text)).resolve()
