@@ -318,6 +318,46 @@ class _Chunk:
     header: tuple[int, int, int, int, str, int]
 
 
+def _parse_message_index(body: bytes, index: dict[int, list[tuple[int, int]]]) -> None:
+    """Add the ``(log_time, offset)`` pairs of one MessageIndex record to ``index`` (nothing
+    if it is malformed)."""
+    try:
+        b = _Buf(body)
+        cid = b.u16()
+        n = b.u32()
+        if n % 16 or b.pos + n != len(body):
+            return
+        pairs = np.frombuffer(body, dtype="<u8", count=n // 8, offset=b.pos).reshape(-1, 2)
+        index.setdefault(cid, []).extend(zip(pairs[:, 0].tolist(), pairs[:, 1].tolist(),
+                                             strict=True))
+    except (ValueError, struct.error):
+        return
+
+
+def _indexed_messages(data: bytes, want: set[int], index: dict[int, list[tuple[int, int]]]
+                      ) -> list[tuple[int, int, bytes]] | None:
+    """The wanted channels' messages at the indexed offsets (None if an offset is wrong)."""
+    out: list[tuple[int, int, bytes]] = []
+    n = len(data)
+    for cid in want:
+        entries = index[cid]
+        if len({pos for _, pos in entries}) != len(entries):
+            return None
+        for t, pos in entries:
+            if pos + 9 + _MSG.size > n:
+                return None
+            op, length = _REC.unpack_from(data, pos)
+            body_end = pos + 9 + length
+            if op != OP_MESSAGE or length < _MSG.size or body_end > n:
+                return None
+            mcid, _seq, log_time, _pub = _MSG.unpack_from(data, pos + 9)
+            if mcid != cid or log_time != t:
+                return None
+            out.append((cid, log_time, data[pos + 9 + _MSG.size: body_end]))
+    out.sort(key=lambda m: m[1])
+    return out
+
+
 # --------------------------------------------------------------------------------------------
 # the reader
 # --------------------------------------------------------------------------------------------
@@ -439,7 +479,7 @@ class LogStream:
                     return
                 if op == OP_DATA_END:
                     in_summary = True
-                elif op in (OP_CHUNK, OP_MESSAGE) and not in_summary:
+                elif op in (OP_CHUNK, OP_MESSAGE, OP_MESSAGE_INDEX) and not in_summary:
                     yield op, pos, body, header
                 pos = body_end
 
@@ -525,18 +565,25 @@ class LogStream:
             _layout_from_schema(ch)
         self.channels[cid] = ch
 
-    def _chunk_records(self, chunk: _Chunk, rec: Recovery, want: set[int] | None = None
+    def _chunk_records(self, chunk: _Chunk, rec: Recovery, want: set[int] | None = None,
+                       index: dict[int, list[tuple[int, int]]] | None = None
                        ) -> list[tuple[int, int, bytes]] | None:
         """Decompress and split a chunk: ``[(channel_id, log_time, data)]``; ``None`` if bad.
 
         With ``want``, only messages of those channel ids are returned (the chunk is still
-        checked whole).
+        checked whole by its CRC); with the chunk's message ``index`` as well, they are read at
+        the offsets it gives (each checked) instead of walking every record.
         """
         start, end, usize, crc, comp, off = chunk.header
         try:
             data = _decompress(comp, chunk.body[off:], usize)
             if crc and zlib.crc32(data) != crc:
                 raise ValueError("CRC mismatch")
+            if want and index and want <= index.keys():
+                got = _indexed_messages(data, want, index)
+                if got is not None:
+                    rec.chunks_ok += 1
+                    return got
             out: list[tuple[int, int, bytes]] = []
             pos, n = 0, len(data)
             unpack_rec, unpack_msg = _REC.unpack_from, _MSG.unpack_from
@@ -571,8 +618,33 @@ class LogStream:
     def _records(self, rec: Recovery, window: tuple[int, int] | None = None,
                  want: Callable[[], set[int] | None] | None = None
                  ) -> Iterator[list[tuple[int, int, bytes]]]:
-        """Yield the message list of each readable chunk (and of loose messages)."""
+        """Yield the message list of each readable chunk (and of loose messages).
+
+        A chunk is held until the records after it are seen: the message indexes that follow
+        it let a pass that wants only some channels jump to their messages.
+        """
+        pending: tuple[int, bytes, Any] | None = None
+        index: dict[int, list[tuple[int, int]]] = {}
+
+        def finish() -> list[tuple[int, int, bytes]] | None:
+            pos, body, header = pending  # type: ignore[misc]
+            start, end = header[0], header[1]
+            if window is not None and (end < window[0] or start > window[1]) \
+                    and self._scanned:
+                return None  # outside the window (schemas and channels are known already)
+            return self._chunk_records(_Chunk(start, end, pos, body, header), rec,
+                                       want() if want is not None else None, index)
+
         for op, pos, body, header in self._walk(rec):
+            if op == OP_MESSAGE_INDEX:
+                if pending is not None:
+                    _parse_message_index(body, index)
+                continue
+            if pending is not None:
+                msgs = finish()
+                pending, index = None, {}
+                if msgs is not None:
+                    yield msgs
             if op == OP_MESSAGE:
                 if len(body) < _MSG.size:
                     rec.bad_messages += 1
@@ -580,12 +652,9 @@ class LogStream:
                 cid, _seq, log_time, _pub = _MSG.unpack_from(body, 0)
                 yield [(cid, log_time, body[_MSG.size:])]
                 continue
-            start, end = header[0], header[1]
-            if window is not None and (end < window[0] or start > window[1]) \
-                    and self._scanned:
-                continue  # outside the window (schemas and channels are known already)
-            msgs = self._chunk_records(_Chunk(start, end, pos, body, header), rec,
-                                       want() if want is not None else None)
+            pending = (pos, body, header)
+        if pending is not None:
+            msgs = finish()
             if msgs is not None:
                 yield msgs
 

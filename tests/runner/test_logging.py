@@ -183,7 +183,8 @@ def test_decimated_log_holds_the_values_of_a_full_rate_log(
     assert finals[7] == finals[1]
 
 
-def test_rows_channel_holds_exactly_the_json_values(scenario, tmp_path: Path) -> None:
+def test_rows_channel_holds_exactly_the_json_values(scenario, tmp_path: Path,
+                                                   monkeypatch: pytest.MonkeyPatch) -> None:
     """The binary copy of the rows (runner.rows_codec) equals the JSON channels, value for
     value, and the streaming reader gives the same blocks with and without it."""
     from runner import rows_codec
@@ -216,11 +217,17 @@ def test_rows_channel_holds_exactly_the_json_values(scenario, tmp_path: Path) ->
     fast = [(t.copy(), v.copy()) for t, v in iter_columns(stream, cols, (2_000_000, 900_000_000))]
     stream.rows_channel = None  # as for a log without the channel: JSON only
     slow = [(t.copy(), v.copy()) for t, v in iter_columns(stream, cols, (2_000_000, 900_000_000))]
+    # and without the message indexes (every record of every chunk walked)
+    import runner.log_stream as log_stream
+
+    monkeypatch.setattr(log_stream, "_indexed_messages", lambda *a: None)
+    walked = [(t.copy(), v.copy()) for t, v in iter_columns(stream, cols, (2_000_000, 900_000_000))]
     ft = np.concatenate([t for t, _ in fast])
-    st = np.concatenate([t for t, _ in slow])
-    assert np.array_equal(ft, st) and len(ft) > 100
-    assert np.array_equal(np.concatenate([v for _, v in fast]),
-                          np.concatenate([v for _, v in slow]), equal_nan=True)
+    assert len(ft) > 100
+    for other in (slow, walked):
+        assert np.array_equal(ft, np.concatenate([t for t, _ in other]))
+        assert np.array_equal(np.concatenate([v for _, v in fast]),
+                              np.concatenate([v for _, v in other]), equal_nan=True)
 
 
 def test_rows_channel_can_be_switched_off(scenario, tmp_path: Path) -> None:
