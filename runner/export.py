@@ -115,7 +115,8 @@ def export(log_path: str | os.PathLike[str], fmt: str = "csv",
     out
         Output file.
     batch_rows
-        Rows per Parquet row group (memory ~ batch_rows x columns x 8 bytes).
+        Rows per Parquet row group, and per block of CSV formatted at once (memory about
+        batch_rows x columns x 30 bytes).
 
     Raises
     ------
@@ -149,15 +150,37 @@ def export(log_path: str | os.PathLike[str], fmt: str = "csv",
     schema = pa.schema(fields, metadata={"source": Path(log.path).name})
     try:
         if fmt == "csv":
+            from concurrent.futures import ThreadPoolExecutor
+
+            import pyarrow.compute as pc
             import pyarrow.csv as pacsv
 
-            plain = pa.schema([pa.field(f.name, f.type) for f in schema])
-            with pacsv.CSVWriter(str(tmp), plain) as writer:
+            # Formatting the floats is most of the cost; Arrow's cast runs without the GIL, so
+            # the columns are formatted on every core (the text is the writer's own).
+            text = pa.schema([pa.field(f.name, pa.string()) for f in schema])
+            options = pacsv.WriteOptions(quoting_style="none")
+            with pacsv.CSVWriter(str(tmp), text, write_options=options) as writer, \
+                    ThreadPoolExecutor(min(8, os.cpu_count() or 1)) as pool:
+                csv_t: list[np.ndarray] = []
+                csv_v: list[np.ndarray] = []
+
+                def write_csv_rows() -> None:
+                    table = _arrow_table(np.concatenate(csv_t), np.concatenate(csv_v), schema)
+                    columns = list(pool.map(lambda c: pc.cast(c, pa.string()), table.columns))
+                    writer.write_table(pa.Table.from_arrays(columns, schema=text))
+                    csv_t.clear()
+                    csv_v.clear()
+
                 for t, vals in batches:
-                    writer.write_table(_arrow_table(t, vals, plain))
+                    csv_t.append(t)
+                    csv_v.append(vals)
                     rows += len(t)
                     t_first = t[0] / 1e9 if t_first is None else t_first
                     t_last = t[-1] / 1e9
+                    if sum(len(x) for x in csv_t) >= batch_rows:
+                        write_csv_rows()
+                if csv_t:
+                    write_csv_rows()
         else:
             import pyarrow.parquet as pq
 
