@@ -114,7 +114,7 @@ def parse_overrides(items: list[str], instance: str, iface: Any) -> dict[str, An
     InputError
         Every malformed item, another instance, unknown or non-settable variable, bad value.
     """
-    from runner.scenario import _check_value, _coerce, parse_value_text
+    from runner.scenario import check_value, coerce_value, parse_value_text
 
     out: dict[str, Any] = {}
     problems: list[str] = []
@@ -144,11 +144,11 @@ def parse_overrides(items: list[str], instance: str, iface: Any) -> dict[str, An
         else:
             pairs = [(vs[0], value)]
         for v, x in pairs:
-            p = _check_value(v, x)
+            p = check_value(v, x)
             if p:
                 problems.append(f"--set {item}: {p}")
             else:
-                out[v.name] = _coerce(v, x)
+                out[v.name] = coerce_value(v, x)
     if problems:
         raise InputError(problems)
     return out

@@ -162,8 +162,11 @@ def parse_value_text(text: str) -> Any:
         return text
 
 
-def _check_value(var: Variable, value: Any) -> str | None:
-    """Problem text if ``value`` cannot be given to ``var``, else None."""
+def check_value(var: Variable, value: Any) -> str | None:
+    """Problem text if ``value`` cannot be given to ``var`` (type, finiteness, range), else None.
+
+    Used for scenario start values and for ``--set`` overrides of replay.
+    """
     t = var.type
     if t == "Real":
         if isinstance(value, bool) or not isinstance(value, int | float):
@@ -184,7 +187,8 @@ def _check_value(var: Variable, value: Any) -> str | None:
     return None
 
 
-def _coerce(var: Variable, value: Any) -> Any:
+def coerce_value(var: Variable, value: Any) -> Any:
+    """``value`` (already accepted by :func:`check_value`) as ``var``'s Python type."""
     if var.type == "Real":
         return float(value)
     return value
@@ -518,11 +522,11 @@ class _Resolver:
             else:
                 pairs = [(vs[0], value)]
             for v, x in pairs:
-                problem = _check_value(v, x)
+                problem = check_value(v, x)
                 if problem:
                     self.err(w, problem)
                 else:
-                    starts[v.name] = _coerce(v, x)
+                    starts[v.name] = coerce_value(v, x)
         return starts
 
     def _endpoint(
