@@ -114,7 +114,7 @@ def parse_overrides(items: list[str], instance: str, iface: Any) -> dict[str, An
     InputError
         Every malformed item, another instance, unknown or non-settable variable, bad value.
     """
-    from runner.scenario import check_value, coerce_value, parse_value_text
+    from runner.scenario import assign_values, parse_value_text
 
     out: dict[str, Any] = {}
     problems: list[str] = []
@@ -135,20 +135,9 @@ def parse_overrides(items: list[str], instance: str, iface: Any) -> dict[str, An
         if bad:
             problems.append(f"--set {item}: {var!r} is not a parameter of {iface.model_name}")
             continue
-        value = parse_value_text(text.strip())
-        if len(vs) > 1 or (vs[0].index is not None and var != vs[0].name):
-            if not isinstance(value, list) or len(value) != len(vs):
-                problems.append(f"--set {item}: {var!r} is a vector of {len(vs)}; give a list")
-                continue
-            pairs = list(zip(vs, value, strict=True))
-        else:
-            pairs = [(vs[0], value)]
-        for v, x in pairs:
-            p = check_value(v, x)
-            if p:
-                problems.append(f"--set {item}: {p}")
-            else:
-                out[v.name] = coerce_value(v, x)
+        values, bad = assign_values(vs, var, parse_value_text(text.strip()))
+        problems += [f"--set {item}: {p}" for p in bad]
+        out.update(values)
     if problems:
         raise InputError(problems)
     return out

@@ -194,6 +194,30 @@ def coerce_value(var: Variable, value: Any) -> Any:
     return value
 
 
+def assign_values(vs: list[Variable], key: str, value: Any) -> tuple[dict[str, Any], list[str]]:
+    """Values by FMI name for ``key`` (one variable, or the vector ``vs``), and the problems.
+
+    A vector takes a list of its length; every element is checked with :func:`check_value`.
+    """
+    if len(vs) > 1 or (vs[0].index is not None and key != vs[0].name):
+        if not isinstance(value, list):
+            return {}, [f"wrong value type: {key!r} is a vector of {len(vs)}; give a list"]
+        if len(value) != len(vs):
+            return {}, [f"wrong length: {key!r} has {len(vs)} elements, got {len(value)}"]
+        pairs = list(zip(vs, value, strict=True))
+    else:
+        pairs = [(vs[0], value)]
+    out: dict[str, Any] = {}
+    problems = []
+    for v, x in pairs:
+        problem = check_value(v, x)
+        if problem:
+            problems.append(problem)
+        else:
+            out[v.name] = coerce_value(v, x)
+    return out, problems
+
+
 def _closest(name: str, options: list[str]) -> str:
     import difflib
 
@@ -511,22 +535,10 @@ class _Resolver:
                     f"(causality {vs[0].causality}, variability {vs[0].variability})",
                 )
                 continue
-            if len(vs) > 1 or (vs[0].index is not None and key != vs[0].name):
-                if not isinstance(value, list):
-                    self.err(w, f"wrong value type: {key!r} is a vector of {len(vs)}; give a list")
-                    continue
-                if len(value) != len(vs):
-                    self.err(w, f"wrong length: {key!r} has {len(vs)} elements, got {len(value)}")
-                    continue
-                pairs = list(zip(vs, value, strict=True))
-            else:
-                pairs = [(vs[0], value)]
-            for v, x in pairs:
-                problem = check_value(v, x)
-                if problem:
-                    self.err(w, problem)
-                else:
-                    starts[v.name] = coerce_value(v, x)
+            values, problems = assign_values(vs, key, value)
+            for problem in problems:
+                self.err(w, problem)
+            starts.update(values)
         return starts
 
     def _endpoint(

@@ -219,3 +219,19 @@ def test_truncated_log_replays_what_is_recovered(logs: dict[str, Path], tmp_path
     p = cli("replay", cut, "--instance", "ctrl")
     assert p.returncode == 2 and "Traceback" not in p.stderr
     assert "unfinished log" in p.stderr
+
+
+def test_set_overrides_take_vectors_and_name_every_bad_value(built_fmus) -> None:
+    from runner.errors import InputError
+    from runner.fmu_model import read_interface
+    from runner.replay import parse_overrides
+
+    iface = read_interface(built_fmus["PidController"])
+    assert parse_overrides(["ctrl.kp=[1, 2, 3]", "ctrl.kd[2]=5"], "ctrl", iface) == {
+        "kp[1]": 1.0, "kp[2]": 2.0, "kp[3]": 3.0, "kd[2]": 5.0}
+    with pytest.raises(InputError) as info:
+        parse_overrides(["ctrl.kp=[1, 2]", "ctrl.kd=4", "ctrl.ki=[1, 'x', 3]"], "ctrl", iface)
+    text = str(info.value)
+    assert "--set ctrl.kp=[1, 2]: wrong length: 'kp' has 3 elements, got 2" in text
+    assert "--set ctrl.kd=4: wrong value type: 'kd' is a vector of 3; give a list" in text
+    assert "--set ctrl.ki=[1, 'x', 3]: wrong value type: ki[2] is Real" in text
