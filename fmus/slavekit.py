@@ -114,7 +114,7 @@ class RobocosimSlave(Fmi2Slave):
         self._failed = False  # the model could not be built from the parameters
         self.time = 0.0
         self._output_names: list[str] = []  # output vectors, in declaration order
-        self._vector_keys: dict[str, tuple[str, str, str]] = {}  # name -> FMI names of its entries
+        self._vector_keys: dict[str, tuple[str, ...]] = {}  # vector() cache: its FMI names
         # Fast paths of fmi2GetReal/GetBoolean/SetReal (see get_real/set_real): value reference
         # -> (output name, index) and value reference -> input name, and per list of value
         # references the host asks for, the plan resolved from them.
@@ -127,7 +127,6 @@ class RobocosimSlave(Fmi2Slave):
     # ---- declaration helpers ------------------------------------------------------------
     def add_vector_input(self, name: str, unit: str, description: str, start: Vec3 = (0, 0, 0)):
         """Declare inputs ``name[1..3]`` (continuous Real)."""
-        self._vector_keys[name] = tuple(vector_names(name))
         for i, full in enumerate(vector_names(name)):
             self._add_value(full, float(start[i]), "input")
             var = UnitReal(
@@ -211,7 +210,6 @@ class RobocosimSlave(Fmi2Slave):
             description = meta.get("description", f.name)
             name = prefix + f.name
             if isinstance(default, tuple):
-                self._vector_keys[name] = tuple(vector_names(name))
                 for i, full in enumerate(vector_names(name)):
                     self.add_parameter(
                         full, float(default[i]), unit, f"{description} (joint {i + 1})"
