@@ -31,6 +31,19 @@
  * that the shim sees every message). The message text is passed to the host as "%s" data, never
  * as a format string.
  *
+ * Direct calls (the hot path of a co-simulation). pythonfmu's C++ layer costs about 1 us per
+ * call on top of the slave's own Python method: it builds the value-reference list anew
+ * (one Python int per reference), looks the method up by name and re-creates its log-field
+ * names on every call. Right after fmi2Instantiate (and fmi2Reset) the shim takes the new
+ * slave object from fmus.slavekit.FAST_PATH_HANDOFF (a weak reference keyed by the thread that
+ * built it, checked against the instance name and FAST_PATH_VERSION) and from then on calls its
+ * get_real, get_boolean, set_real and do_step itself: bound methods looked up once, a small
+ * cache of value-reference tuples, the slave's log queue drained after each call exactly as
+ * pythonfmu drains it, a Python exception reported as fmi2Fatal with its message as pythonfmu
+ * does, do_step's False as fmi2Discard, and the last successful time kept for
+ * fmi2GetRealStatus. Everything else still goes through pythonfmu. ROBOCOSIM_FMU_FAST_PATH=0
+ * turns the direct calls off (every call then goes through pythonfmu, as before).
+ *
  * Only the Python C API names are taken from Python.h (types and layouts of the build
  * interpreter); every function is looked up with dlsym so this library has no undefined Python
  * symbol and loads in any host.
@@ -151,6 +164,9 @@ typedef struct {
     size_t n_categories;
     char** categories;
     fmi2Status worst;
+    struct Fast* fast; /* the direct calls, or NULL: everything goes through pythonfmu */
+    int fatal;           /* a call returned fmi2Fatal: every later call returns it too */
+    int pythonfmu_fatal; /* ... and it came from pythonfmu (see fmi2FreeInstance) */
 } Wrapper;
 
 static void host_log(const fmi2CallbackFunctions* host, fmi2String name, fmi2Status status,
@@ -193,6 +209,393 @@ static void shim_logger(fmi2ComponentEnvironment env, fmi2String name, fmi2Statu
     if (status >= fmi2Warning || category_enabled(w, category)) {
         host_log(&w->host, name, status, category, message ? message : "");
     }
+}
+
+/* ---- direct calls into the slave object ------------------------------------------------- */
+/* The Python C API as functions only (no macro that reads object layouts), looked up once. */
+static struct {
+    PyGILState_STATE (*gil_ensure)(void);
+    void (*gil_release)(PyGILState_STATE);
+    PyObject* (*import_module)(const char*);
+    PyObject* (*getattr)(PyObject*, const char*);
+    PyObject* (*call)(PyObject*, ...);
+    PyObject* (*dict_getitem)(PyObject*, PyObject*);
+    int (*dict_delitem)(PyObject*, PyObject*);
+    PyObject* (*long_from_ulong)(unsigned long);
+    long (*long_as_long)(PyObject*);
+    unsigned long (*thread_ident)(void);
+    PyObject* (*float_from)(double);
+    double (*float_as)(PyObject*);
+    PyObject* (*tuple_new)(Py_ssize_t);
+    int (*tuple_setitem)(PyObject*, Py_ssize_t, PyObject*);
+    PyObject* (*list_new)(Py_ssize_t);
+    int (*list_setitem)(PyObject*, Py_ssize_t, PyObject*);
+    Py_ssize_t (*list_size)(PyObject*);
+    PyObject* (*list_getitem)(PyObject*, Py_ssize_t);
+    int (*list_setslice)(PyObject*, Py_ssize_t, Py_ssize_t, PyObject*);
+    int (*is_true)(PyObject*);
+    PyObject* (*err_occurred)(void);
+    void (*err_fetch)(PyObject**, PyObject**, PyObject**);
+    void (*err_clear)(void);
+    PyObject* (*str)(PyObject*);
+    const char* (*utf8)(PyObject*);
+    void (*incref)(PyObject*);
+    void (*decref)(PyObject*);
+} py;
+static int py_api = -1; /* -1 not looked up yet, 0 missing, 1 ready */
+
+static int python_api_ready(void)
+{
+    if (py_api >= 0) return py_api;
+#define LOOKUP(field, symbol)                                          \
+    *(void**)(&py.field) = dlsym(RTLD_DEFAULT, symbol);                \
+    if (py.field == NULL) {                                            \
+        py_api = 0;                                                    \
+        return 0;                                                      \
+    }
+    LOOKUP(gil_ensure, "PyGILState_Ensure")
+    LOOKUP(gil_release, "PyGILState_Release")
+    LOOKUP(import_module, "PyImport_ImportModule")
+    LOOKUP(getattr, "PyObject_GetAttrString")
+    LOOKUP(call, "PyObject_CallFunctionObjArgs")
+    LOOKUP(dict_getitem, "PyDict_GetItem")
+    LOOKUP(dict_delitem, "PyDict_DelItem")
+    LOOKUP(long_from_ulong, "PyLong_FromUnsignedLong")
+    LOOKUP(long_as_long, "PyLong_AsLong")
+    LOOKUP(thread_ident, "PyThread_get_thread_ident")
+    LOOKUP(float_from, "PyFloat_FromDouble")
+    LOOKUP(float_as, "PyFloat_AsDouble")
+    LOOKUP(tuple_new, "PyTuple_New")
+    LOOKUP(tuple_setitem, "PyTuple_SetItem")
+    LOOKUP(list_new, "PyList_New")
+    LOOKUP(list_setitem, "PyList_SetItem")
+    LOOKUP(list_size, "PyList_Size")
+    LOOKUP(list_getitem, "PyList_GetItem")
+    LOOKUP(list_setslice, "PyList_SetSlice")
+    LOOKUP(is_true, "PyObject_IsTrue")
+    LOOKUP(err_occurred, "PyErr_Occurred")
+    LOOKUP(err_fetch, "PyErr_Fetch")
+    LOOKUP(err_clear, "PyErr_Clear")
+    LOOKUP(str, "PyObject_Str")
+    LOOKUP(utf8, "PyUnicode_AsUTF8")
+    LOOKUP(incref, "Py_IncRef")
+    LOOKUP(decref, "Py_DecRef")
+#undef LOOKUP
+    py_api = 1;
+    return 1;
+}
+
+/* A host asks for the same few lists of value references every step: their tuples are kept. */
+#define VR_CACHE 8
+typedef struct {
+    size_t n;
+    fmi2ValueReference* vr;
+    PyObject* tuple;
+} VrTuple;
+
+typedef struct Fast {
+    PyObject* slave;
+    PyObject* get_real;
+    PyObject* get_boolean;
+    PyObject* set_real;
+    PyObject* do_step;
+    PyObject* log_queue;
+    VrTuple vrs[VR_CACHE];
+    int next_vrs;
+    int stepped;        /* a direct doStep happened: fmi2GetRealStatus answers from here */
+    double last_ok;     /* fmi2LastSuccessfulTime */
+} Fast;
+
+static void clear_ref(PyObject** o)
+{
+    if (*o != NULL) py.decref(*o);
+    *o = NULL;
+}
+
+/* With the GIL held. */
+static void fast_free(Fast* f)
+{
+    clear_ref(&f->slave);
+    clear_ref(&f->get_real);
+    clear_ref(&f->get_boolean);
+    clear_ref(&f->set_real);
+    clear_ref(&f->do_step);
+    clear_ref(&f->log_queue);
+    for (int i = 0; i < VR_CACHE; ++i) {
+        clear_ref(&f->vrs[i].tuple);
+        free(f->vrs[i].vr);
+    }
+    free(f);
+}
+
+static int fast_path_wanted(void)
+{
+    const char* env = getenv("ROBOCOSIM_FMU_FAST_PATH");
+    return env == NULL || strcmp(env, "0") != 0;
+}
+
+/* Take the slave that this thread just built out of the hand-off table (NULL if none). */
+static PyObject* take_new_slave(const char* instance_name)
+{
+    PyObject* module = py.import_module("fmus.slavekit");
+    if (module == NULL) return NULL;
+    PyObject* version = py.getattr(module, "FAST_PATH_VERSION");
+    PyObject* table = py.getattr(module, "FAST_PATH_HANDOFF");
+    py.decref(module);
+    PyObject* slave = NULL;
+    if (version != NULL && table != NULL && py.long_as_long(version) == 1) {
+        PyObject* key = py.long_from_ulong(py.thread_ident());
+        PyObject* ref = key ? py.dict_getitem(table, key) : NULL; /* borrowed */
+        if (ref != NULL) {
+            slave = py.call(ref, NULL); /* the weak reference's object, or None */
+            py.dict_delitem(table, key);
+        }
+        if (key != NULL) py.decref(key);
+    }
+    if (version != NULL) py.decref(version);
+    if (table != NULL) py.decref(table);
+    if (slave != NULL) { /* it must be the instance pythonfmu just built under this name */
+        PyObject* name = py.getattr(slave, "instance_name");
+        const char* s = name ? py.utf8(name) : NULL;
+        int same = s != NULL && strcmp(s, instance_name) == 0;
+        if (name != NULL) py.decref(name);
+        if (!same) clear_ref(&slave);
+    }
+    py.err_clear();
+    return slave;
+}
+
+/* After fmi2Instantiate or fmi2Reset (pythonfmu built a new slave object). No GIL held. */
+static void fast_attach(Wrapper* w)
+{
+    if (!python_api_ready()) return;
+    PyGILState_STATE gil = py.gil_ensure();
+    if (w->fast != NULL) {
+        fast_free(w->fast);
+        w->fast = NULL;
+    }
+    PyObject* slave = take_new_slave(w->instance_name);
+    if (slave != NULL && fast_path_wanted()) {
+        Fast* f = (Fast*)calloc(1, sizeof(Fast));
+        if (f != NULL) {
+            f->slave = slave;
+            slave = NULL;
+            f->get_real = py.getattr(f->slave, "get_real");
+            f->get_boolean = py.getattr(f->slave, "get_boolean");
+            f->set_real = py.getattr(f->slave, "set_real");
+            f->do_step = py.getattr(f->slave, "do_step");
+            PyObject* getter = py.getattr(f->slave, "_get_log_queue");
+            f->log_queue = getter ? py.call(getter, NULL) : NULL;
+            if (getter != NULL) py.decref(getter);
+            if (f->get_real && f->get_boolean && f->set_real && f->do_step && f->log_queue &&
+                py.list_size(f->log_queue) >= 0) {
+                f->last_ok = 0.0;
+                w->fast = f;
+            } else {
+                fast_free(f);
+            }
+        }
+    }
+    int direct = w->fast != NULL;
+    if (slave != NULL) py.decref(slave);
+    py.err_clear();
+    py.gil_release(gil);
+    /* Which path this instance takes, for the host's log (debug level). */
+    shim_logger((fmi2ComponentEnvironment)w, w->instance_name, fmi2OK, "logAll",
+                direct ? "robocosim FMU loader: direct calls into the slave"
+                       : "robocosim FMU loader: every call through pythonfmu");
+}
+
+static void fast_detach(Wrapper* w)
+{
+    if (w->fast == NULL) return;
+    PyGILState_STATE gil = py.gil_ensure();
+    fast_free(w->fast);
+    w->fast = NULL;
+    py.gil_release(gil);
+}
+
+/* pythonfmu's clearLogBuffer: every queued message to the logger, then empty the queue. */
+static void drain_log(Wrapper* w)
+{
+    PyObject* queue = w->fast->log_queue;
+    Py_ssize_t n = py.list_size(queue);
+    for (Py_ssize_t i = 0; i < n; ++i) {
+        PyObject* m = py.list_getitem(queue, i); /* borrowed */
+        PyObject* status = m ? py.getattr(m, "status") : NULL;
+        PyObject* category = m ? py.getattr(m, "category") : NULL;
+        PyObject* text = m ? py.getattr(m, "msg") : NULL;
+        long st = status ? py.long_as_long(status) : (long)fmi2OK;
+        const char* cat = category ? py.utf8(category) : NULL; /* None: no category */
+        if (cat == NULL) py.err_clear();
+        const char* msg = text ? py.utf8(text) : NULL;
+        if (msg == NULL) py.err_clear();
+        shim_logger((fmi2ComponentEnvironment)w, w->instance_name, (fmi2Status)st,
+                    cat && *cat ? cat : NULL, msg ? msg : "");
+        if (status != NULL) py.decref(status);
+        if (category != NULL) py.decref(category);
+        if (text != NULL) py.decref(text);
+    }
+    if (n > 0) py.list_setslice(queue, 0, n, NULL);
+    py.err_clear();
+}
+
+/* A Python exception in the slave's method: logged and fmi2Fatal, as pythonfmu reports it. */
+static fmi2Status python_failure(Wrapper* w, const char* call)
+{
+    PyObject *type = NULL, *value = NULL, *tb = NULL;
+    py.err_fetch(&type, &value, &tb);
+    PyObject* text = value ? py.str(value) : (type ? py.str(type) : NULL);
+    const char* msg = text ? py.utf8(text) : NULL;
+    char buffer[4096];
+    snprintf(buffer, sizeof buffer, "[%s] the slave raised: %s", call,
+             msg ? msg : "(no message)");
+    if (text != NULL) py.decref(text);
+    if (type != NULL) py.decref(type);
+    if (value != NULL) py.decref(value);
+    if (tb != NULL) py.decref(tb);
+    py.err_clear();
+    shim_logger((fmi2ComponentEnvironment)w, w->instance_name, fmi2Fatal, NULL, buffer);
+    return fmi2Fatal;
+}
+
+static fmi2Status bad_result(Wrapper* w, const char* call, size_t n)
+{
+    char buffer[256];
+    snprintf(buffer, sizeof buffer, "[%s] the slave did not return %zu values", call, n);
+    py.err_clear();
+    shim_logger((fmi2ComponentEnvironment)w, w->instance_name, fmi2Error, NULL, buffer);
+    return fmi2Error;
+}
+
+/* Borrowed tuple of the value references (cached), or NULL with a Python error set. */
+static PyObject* vr_tuple(Fast* f, const fmi2ValueReference* vr, size_t n)
+{
+    for (int i = 0; i < VR_CACHE; ++i) {
+        VrTuple* c = &f->vrs[i];
+        if (c->tuple != NULL && c->n == n &&
+            (n == 0 || memcmp(c->vr, vr, n * sizeof *vr) == 0)) {
+            return c->tuple;
+        }
+    }
+    PyObject* t = py.tuple_new((Py_ssize_t)n);
+    if (t == NULL) return NULL;
+    for (size_t j = 0; j < n; ++j) {
+        PyObject* x = py.long_from_ulong(vr[j]);
+        if (x == NULL || py.tuple_setitem(t, (Py_ssize_t)j, x) != 0) {
+            py.decref(t);
+            return NULL;
+        }
+    }
+    fmi2ValueReference* copy = (fmi2ValueReference*)malloc(n ? n * sizeof *vr : 1);
+    if (copy == NULL) {
+        py.decref(t);
+        return NULL;
+    }
+    if (n) memcpy(copy, vr, n * sizeof *vr);
+    VrTuple* slot = &f->vrs[f->next_vrs];
+    f->next_vrs = (f->next_vrs + 1) % VR_CACHE;
+    clear_ref(&slot->tuple);
+    free(slot->vr);
+    slot->n = n;
+    slot->vr = copy;
+    slot->tuple = t;
+    return t;
+}
+
+/* get_real / get_boolean: results into doubles or fmi2Booleans. */
+static fmi2Status fast_get(Wrapper* w, int boolean, const fmi2ValueReference* vr, size_t n,
+                           double* reals, fmi2Boolean* bools)
+{
+    const char* call = boolean ? "fmi2GetBoolean" : "fmi2GetReal";
+    Fast* f = w->fast;
+    fmi2Status status = fmi2OK;
+    PyGILState_STATE gil = py.gil_ensure();
+    PyObject* t = vr_tuple(f, vr, n);
+    PyObject* res = t ? py.call(boolean ? f->get_boolean : f->get_real, t, NULL) : NULL;
+    if (res == NULL) {
+        status = python_failure(w, call);
+    } else {
+        if (py.list_size(res) != (Py_ssize_t)n) {
+            status = bad_result(w, call, n);
+        } else {
+            for (size_t i = 0; i < n; ++i) {
+                PyObject* x = py.list_getitem(res, (Py_ssize_t)i);
+                if (boolean) {
+                    int b = x ? py.is_true(x) : -1;
+                    if (b < 0) {
+                        status = bad_result(w, call, n);
+                        break;
+                    }
+                    bools[i] = b;
+                } else {
+                    double d = x ? py.float_as(x) : -1.0;
+                    if (d == -1.0 && (x == NULL || py.err_occurred() != NULL)) {
+                        status = bad_result(w, call, n);
+                        break;
+                    }
+                    reals[i] = d;
+                }
+            }
+        }
+        py.decref(res);
+    }
+    drain_log(w);
+    py.gil_release(gil);
+    return status;
+}
+
+static fmi2Status fast_set_real(Wrapper* w, const fmi2ValueReference* vr, size_t n,
+                                const fmi2Real* v)
+{
+    Fast* f = w->fast;
+    fmi2Status status = fmi2OK;
+    PyGILState_STATE gil = py.gil_ensure();
+    PyObject* t = vr_tuple(f, vr, n);
+    PyObject* values = t ? py.list_new((Py_ssize_t)n) : NULL;
+    for (size_t i = 0; values != NULL && i < n; ++i) {
+        PyObject* x = py.float_from(v[i]);
+        if (x == NULL || py.list_setitem(values, (Py_ssize_t)i, x) != 0) clear_ref(&values);
+    }
+    PyObject* res = values ? py.call(f->set_real, t, values, NULL) : NULL;
+    if (res == NULL) {
+        status = python_failure(w, "fmi2SetReal");
+    } else {
+        py.decref(res);
+    }
+    if (values != NULL) py.decref(values);
+    drain_log(w);
+    py.gil_release(gil);
+    return status;
+}
+
+static fmi2Status fast_do_step(Wrapper* w, fmi2Real t, fmi2Real h)
+{
+    Fast* f = w->fast;
+    fmi2Status status;
+    PyGILState_STATE gil = py.gil_ensure();
+    PyObject* a = py.float_from(t);
+    PyObject* b = py.float_from(h);
+    PyObject* res = a && b ? py.call(f->do_step, a, b, NULL) : NULL;
+    if (a != NULL) py.decref(a);
+    if (b != NULL) py.decref(b);
+    if (res == NULL) {
+        status = python_failure(w, "fmi2DoStep");
+    } else {
+        int ok = py.is_true(res);
+        py.decref(res);
+        f->stepped = 1;
+        if (ok > 0) {
+            f->last_ok = t + h;
+            status = fmi2OK;
+        } else { /* pythonfmu: a step the slave refused is fmi2Discard */
+            f->last_ok = t;
+            status = ok < 0 ? python_failure(w, "fmi2DoStep") : fmi2Discard;
+        }
+    }
+    drain_log(w);
+    py.gil_release(gil);
+    return status;
 }
 
 /* ---- configuration written by the builder ------------------------------------------------ */
@@ -468,6 +871,7 @@ EXPORT fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType, 
         free(w);
         return NULL;
     }
+    fast_attach(w);
     return (fmi2Component)w;
 }
 
@@ -483,7 +887,13 @@ EXPORT void fmi2FreeInstance(fmi2Component c)
 {
     Wrapper* w = (Wrapper*)c;
     if (w == NULL) return;
-    real_fmi2FreeInstance(w->inner);
+    fast_detach(w);
+    /* pythonfmu 0.7.0 reports a Python exception after releasing its references to the slave
+     * object, its class and its log queue (cleanPyObject in handle_py_exception) without
+     * forgetting them, and its destructor releases them a second time: a use-after-free of
+     * the slave class that crashes the host later. After such a fatal error its instance is
+     * left allocated (a small leak) instead of destroyed. */
+    if (!w->pythonfmu_fatal) real_fmi2FreeInstance(w->inner);
     free_categories(w);
     free(w->instance_name);
     free(w);
@@ -506,13 +916,31 @@ EXPORT fmi2Status fmi2SetDebugLogging(fmi2Component c, fmi2Boolean loggingOn, si
     return fmi2OK;
 }
 
-/* Forward one call; a message of status Warning/Error logged during it raises the status. */
-#define FORWARD(call)                                  \
-    Wrapper* w = (Wrapper*)c;                          \
-    if (w == NULL) return fmi2Error;                   \
-    w->worst = fmi2OK;                                 \
-    fmi2Status s = call;                               \
-    if (s < fmi2Error && w->worst > s) s = w->worst;   \
+/* Forward one call; a message of status Warning/Error logged during it raises the status.
+ * After fmi2Fatal nothing is called any more (FMI 2.0: the instance is beyond repair; here
+ * pythonfmu has also released its slave object, so a further call would touch freed memory). */
+#define DISPATCH(direct, forwarded)                              \
+    Wrapper* w = (Wrapper*)c;                                    \
+    if (w == NULL) return fmi2Error;                             \
+    if (w->fatal) return fmi2Fatal;                              \
+    w->worst = fmi2OK;                                           \
+    int direct_call = w->fast != NULL;                           \
+    fmi2Status s = direct_call ? (direct) : (forwarded);         \
+    if (s < fmi2Error && w->worst > s) s = w->worst;             \
+    if (s == fmi2Fatal) {                                        \
+        w->fatal = 1;                                            \
+        if (!direct_call) w->pythonfmu_fatal = 1;                \
+    }                                                            \
+    return s;
+/* Through pythonfmu, whether or not the instance has direct calls. */
+#define FORWARD(call)                                            \
+    Wrapper* w = (Wrapper*)c;                                    \
+    if (w == NULL) return fmi2Error;                             \
+    if (w->fatal) return fmi2Fatal;                              \
+    w->worst = fmi2OK;                                           \
+    fmi2Status s = call;                                         \
+    if (s < fmi2Error && w->worst > s) s = w->worst;             \
+    if (s == fmi2Fatal) w->fatal = w->pythonfmu_fatal = 1;       \
     return s;
 
 EXPORT fmi2Status fmi2SetupExperiment(fmi2Component c, fmi2Boolean td, fmi2Real tol,
@@ -529,11 +957,26 @@ EXPORT fmi2Status fmi2ExitInitializationMode(fmi2Component c)
     FORWARD(real_fmi2ExitInitializationMode(w->inner))
 }
 EXPORT fmi2Status fmi2Terminate(fmi2Component c) { FORWARD(real_fmi2Terminate(w->inner)) }
-EXPORT fmi2Status fmi2Reset(fmi2Component c) { FORWARD(real_fmi2Reset(w->inner)) }
+EXPORT fmi2Status fmi2Reset(fmi2Component c)
+{
+    Wrapper* w = (Wrapper*)c;
+    if (w == NULL) return fmi2Error;
+    if (w->fatal) return fmi2Fatal;
+    w->worst = fmi2OK;
+    fmi2Status s = real_fmi2Reset(w->inner);
+    if (s < fmi2Error && w->worst > s) s = w->worst;
+    if (s == fmi2Fatal) {
+        w->fatal = w->pythonfmu_fatal = 1;
+        fast_detach(w);
+        return s;
+    }
+    fast_attach(w); /* pythonfmu's reset builds a new slave object */
+    return s;
+}
 EXPORT fmi2Status fmi2GetReal(fmi2Component c, const fmi2ValueReference vr[], size_t n,
                               fmi2Real v[])
 {
-    FORWARD(real_fmi2GetReal(w->inner, vr, n, v))
+    DISPATCH(fast_get(w, 0, vr, n, v, NULL), real_fmi2GetReal(w->inner, vr, n, v))
 }
 EXPORT fmi2Status fmi2GetInteger(fmi2Component c, const fmi2ValueReference vr[], size_t n,
                                  fmi2Integer v[])
@@ -543,7 +986,7 @@ EXPORT fmi2Status fmi2GetInteger(fmi2Component c, const fmi2ValueReference vr[],
 EXPORT fmi2Status fmi2GetBoolean(fmi2Component c, const fmi2ValueReference vr[], size_t n,
                                  fmi2Boolean v[])
 {
-    FORWARD(real_fmi2GetBoolean(w->inner, vr, n, v))
+    DISPATCH(fast_get(w, 1, vr, n, NULL, v), real_fmi2GetBoolean(w->inner, vr, n, v))
 }
 EXPORT fmi2Status fmi2GetString(fmi2Component c, const fmi2ValueReference vr[], size_t n,
                                 fmi2String v[])
@@ -553,7 +996,7 @@ EXPORT fmi2Status fmi2GetString(fmi2Component c, const fmi2ValueReference vr[], 
 EXPORT fmi2Status fmi2SetReal(fmi2Component c, const fmi2ValueReference vr[], size_t n,
                               const fmi2Real v[])
 {
-    FORWARD(real_fmi2SetReal(w->inner, vr, n, v))
+    DISPATCH(fast_set_real(w, vr, n, v), real_fmi2SetReal(w->inner, vr, n, v))
 }
 EXPORT fmi2Status fmi2SetInteger(fmi2Component c, const fmi2ValueReference vr[], size_t n,
                                  const fmi2Integer v[])
@@ -615,7 +1058,7 @@ EXPORT fmi2Status fmi2GetRealOutputDerivatives(fmi2Component c, const fmi2ValueR
 }
 EXPORT fmi2Status fmi2DoStep(fmi2Component c, fmi2Real t, fmi2Real h, fmi2Boolean no_set)
 {
-    FORWARD(real_fmi2DoStep(w->inner, t, h, no_set))
+    DISPATCH(fast_do_step(w, t, h), real_fmi2DoStep(w->inner, t, h, no_set))
 }
 EXPORT fmi2Status fmi2CancelStep(fmi2Component c) { FORWARD(real_fmi2CancelStep(w->inner)) }
 EXPORT fmi2Status fmi2GetStatus(fmi2Component c, const fmi2StatusKind k, fmi2Status* v)
@@ -624,6 +1067,12 @@ EXPORT fmi2Status fmi2GetStatus(fmi2Component c, const fmi2StatusKind k, fmi2Sta
 }
 EXPORT fmi2Status fmi2GetRealStatus(fmi2Component c, const fmi2StatusKind k, fmi2Real* v)
 {
+    Wrapper* fw = (Wrapper*)c;
+    if (fw != NULL && !fw->fatal && fw->fast != NULL && fw->fast->stepped && k == fmi2LastSuccessfulTime &&
+        v != NULL) {
+        *v = fw->fast->last_ok; /* pythonfmu did not see the direct doSteps */
+        return fmi2OK;
+    }
     FORWARD(real_fmi2GetRealStatus(w->inner, k, v))
 }
 EXPORT fmi2Status fmi2GetIntegerStatus(fmi2Component c, const fmi2StatusKind k, fmi2Integer* v)
