@@ -8,11 +8,13 @@ Variants, each measured in its own fresh process (same machine, same run):
 (b) our master through the FMUs, without logging;
 (c) our master with full logging (every input and output of every instance, every step);
 (d) a naive master on fmpy's high-level ``FMU2Slave.setReal/getReal/doStep``, one call per
-    variable.
+    variable;
+(p) (b) with the master's Python loop instead of its native loop (``ROBOCOSIM_NATIVE_LOOP=0``).
 
 Printed: µs per step of each and the ratios b/a, c/b, d/b (issue targets: b/a <= 1.5,
 c/b <= 1.25, d/b >= 2). ``--profile`` prints where (b)'s and (c)'s time goes: the time
-inside each instance's FMI calls against the master's own, and a cProfile of (b).
+inside each instance's FMI calls against the master's own (of the Python loop: the timing
+wrappers are Python functions, which the native loop cannot call), and a cProfile of (b).
 ``--memory`` also runs the case-1 NDLC scenario for 10 s and 90 s of simulated time with full
 logging and prints the peak resident memory of the master and of its log writer (target: 90 s
 within 10 % of 10 s and below 400 MB); this takes several minutes.
@@ -191,6 +193,7 @@ def _child(variant: str, steps: int, fmu_dir: str, profile: bool) -> None:
     fn = {
         "direct": lambda: variant_direct(steps, fd),
         "master": lambda: variant_master(steps, fd, log=False),
+        "python": lambda: variant_master(steps, fd, log=False),
         "prof-master": lambda: variant_master(steps, fd, log=False, profile=True),
         "logged": lambda: variant_master(steps, fd, log=True),
         "naive": lambda: variant_naive(steps, fd),
@@ -203,7 +206,10 @@ def _child(variant: str, steps: int, fmu_dir: str, profile: bool) -> None:
 def _run_child(variant: str, steps: int, fmu_dir: Path, profile: bool = False) -> dict:
     cmd = [sys.executable, __file__, "--child", variant, "--steps", str(steps),
            "--fmu-dir", str(fmu_dir)] + (["--profile"] if profile else [])
-    out = subprocess.run(cmd, capture_output=True, text=True, check=False)
+    env = dict(os.environ)
+    if variant == "python" or variant.startswith("split-"):
+        env["ROBOCOSIM_NATIVE_LOOP"] = "0"
+    out = subprocess.run(cmd, capture_output=True, text=True, check=False, env=env)
     if out.returncode != 0:
         raise SystemExit(f"{variant} failed:\n{out.stderr}")
     if profile:
@@ -254,7 +260,8 @@ def main() -> None:
         return
     fmu_dir = _fmu_dir(args.fmu_dir)
     names = {"direct": "(a) direct loop", "master": "(b) master, no logging",
-             "logged": "(c) master, full logging", "naive": "(d) naive fmpy per variable"}
+             "logged": "(c) master, full logging", "naive": "(d) naive fmpy per variable",
+             "python": "(p) master, Python loop"}
     chosen = args.only.split(",") if args.only else list(names)
     res = {}
     print(f"NDLC closed loop, h = 50 us, {args.steps} steps, each variant in a fresh process")
@@ -269,6 +276,8 @@ def main() -> None:
         print(f"  c/b = {us['logged'] / us['master']:.2f}   (target <= 1.25)")
     if "naive" in us and "master" in us:
         print(f"  d/b = {us['naive'] / us['master']:.2f}   (target >= 2)")
+    if "python" in us and "master" in us:
+        print(f"  p/b = {us['python'] / us['master']:.2f}   (the native loop's gain)")
     if args.profile:
         for v in ("split-master", "split-logged", "prof-master"):
             _run_child(v, args.steps, fmu_dir, profile=True)

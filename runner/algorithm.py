@@ -197,6 +197,26 @@ class Algorithm:
 
         return initialize, step_any
 
+    def sequence(self, slaves: dict[str, Slave]) -> list[tuple[str, Slave]]:
+        """One communication step as ``(what, slave)`` pairs, in the order :meth:`build` calls.
+
+        ``what`` is ``"do_step"``, ``"get_static"``, ``"get_feedthrough"``, ``"get_all"`` (the
+        slave's transfers of that kind) or ``"set"``; :mod:`runner.native_loop` runs this list.
+        """
+        ordered = [slaves[n] for n in self.order]
+        seq: list[tuple[str, Slave]] = [("do_step", s) for s in ordered]
+        if self.kind == "gauss-seidel":
+            seq += [("get_static", s) for s in ordered if s.get_static]
+            for s in ordered:
+                if s.set_inputs:
+                    seq.append(("set", s))
+                if s.get_feedthrough:
+                    seq.append(("get_feedthrough", s))
+        else:
+            seq += [("get_all", s) for s in ordered if s.all_gets]
+            seq += [("set", s) for s in ordered if s.set_inputs]
+        return seq
+
     def build_on_demand(self, slaves: dict[str, Slave]) -> Callable[[int], None] | None:
         """A closure reading the outputs read only on demand, in order (None if there are none).
 

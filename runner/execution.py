@@ -21,6 +21,7 @@ import numpy as np
 from runner.algorithm import Algorithm, feedthrough_outputs
 from runner.errors import RunError
 from runner.fmu_model import NUMERIC_TYPES, Variable
+from runner.native_loop import NativeLoop
 from runner.observers import Observer
 from runner.scenario import System
 from runner.slave import Slave, status_name
@@ -82,6 +83,7 @@ class RunResult:
     limit_violations: int = 0
     events: list[Event] = field(default_factory=list)
     final: dict[str, dict[str, float]] = field(default_factory=dict)
+    loop: str = "python"  # the stepping loop: "native" (runner.native_loop) or "python"
 
     @property
     def ok(self) -> bool:
@@ -125,6 +127,7 @@ class RunResult:
             "wall_time": f"{self.wall_time:.6f}",
             "error": self.error or "",
             "limit_violations": str(self.limit_violations),
+            "loop": self.loop,
         }
 
 
@@ -235,6 +238,10 @@ class Execution:
         self.t0_ns = system.start_ns
         self.t_ns = system.start_ns
         self.k = 0
+        #: step with the native loop when it can (runner.native_loop); False: the Python loop
+        self.native_loop = True
+        self.loop = "python"  # the loop that ran: "native" or "python"
+        self.clock: Any = None  # the native loop's clock while it runs (see _fmu_log)
         self.pending_events: list[Event] = []
         self.event_log: list[Event] = []
         self.slaves: dict[str, Slave] = {}
@@ -252,7 +259,9 @@ class Execution:
 
     def _fmu_log(self, instance: str, status: int, category: str, message: str) -> None:
         level = "info" if status == 0 else "warning" if status == 1 else "error"
-        self.emit(level, "fmu_log", instance, message.strip(),
+        # inside the native loop the clock is its own (the step it is taking)
+        t_ns = int(self.clock[0]) if self.clock is not None else None
+        self.emit(level, "fmu_log", instance, message.strip(), t_ns,
                   data={"status": status_name(status), "category": category})
 
     def _fmi_warning(self, instance: str, call: str, status: int, t_ns: int | None) -> None:
@@ -416,8 +425,12 @@ class Execution:
             # outputs that are only logged: read at the logged steps (before the observers)
             read_on_demand = self._read_on_demand
             every = s.log.decimation
+            native = NativeLoop.create(self) if self.native_loop else None
+            self.loop = "native" if native is not None else "python"
             t_loop = time.perf_counter()
-            for k in range(1, s.n_steps + 1):
+            if native is not None:
+                native.run(calls, stop)
+            for k in range(self.k + 1, s.n_steps + 1):
                 t_prev = t0_ns + (k - 1) * h_ns
                 t_ns = t_prev + h_ns
                 self.t_ns = t_prev
@@ -465,6 +478,7 @@ class Execution:
             setup_time=setup,
             log_path=None,
             error=error,
+            loop=self.loop,
         )
         for o in self.observers:
             if hasattr(o, "violations"):

@@ -4,6 +4,11 @@ An observer sees the complete system state at ``t_k`` (``execution.state``, a fl
 with every numeric input and output, positions in ``execution.layout``). Logging, progress,
 the non-finite check and joint-limit events are observers; the stepping loop itself has no
 logging code.
+
+The native loop (:mod:`runner.native_loop`) calls ``step`` only for steps that need Python; an
+observer says what it needs instead in :meth:`Observer.native_plan` and takes the recorded rows
+in :meth:`Observer.native_sync`. An observer that overrides ``step`` but not ``native_plan``
+keeps the run in the Python loop.
 """
 
 from __future__ import annotations
@@ -17,6 +22,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from runner.errors import RunError
+from runner.native_loop import NativePlan, Recorder
 
 if TYPE_CHECKING:
     from runner.execution import Execution, RunResult
@@ -34,6 +40,20 @@ class Observer:
     def finish(self, ex: Execution, result: RunResult) -> None:
         """Once at the end (also after a failure or an interruption)."""
 
+    def native_plan(self, ex: Execution) -> NativePlan | None:
+        """What the native loop must do for this observer (after ``start``).
+
+        ``None``: it needs ``step`` after every step (the run then uses the Python loop). The
+        default is an empty plan for an observer that does nothing per step.
+        """
+        return None if type(self).step is not Observer.step else NativePlan()
+
+    def native_resume(self) -> None:
+        """Before the native loop runs again (hand the recorders' state back)."""
+
+    def native_sync(self, k: int, t_ns: int) -> None:
+        """After the native loop ran every step up to ``k`` (take the recorded rows)."""
+
 
 class NonFiniteError(RunError):
     """An input or output became NaN or infinite."""
@@ -46,6 +66,9 @@ class NonFiniteCheck(Observer):
         self.ex = ex
         self.state = ex.state
         self.step(0, ex.t0_ns)
+
+    def native_plan(self, ex: Execution) -> NativePlan:
+        return NativePlan(finite=True)  # a non-finite step comes back to step()
 
     def step(self, k: int, t_ns: int) -> None:
         s = self.state
@@ -85,6 +108,9 @@ class LimitMonitor(Observer):
         self.active = bool(self.items)
         self.prev = [0.0] * len(self.items)
         self.step(0, ex.t0_ns)
+
+    def native_plan(self, ex: Execution) -> NativePlan:
+        return NativePlan(watch=[i for _, _, i in self.items])  # a change comes back to step()
 
     def step(self, k: int, t_ns: int) -> None:
         if not self.items:
@@ -127,6 +153,12 @@ class ProgressBar(Observer):
                         desc=ex.system.scenario_path.name if ex.system.scenario_path else "run",
                         leave=False)
         self.done = 0
+
+    def native_plan(self, ex: Execution) -> NativePlan:
+        return NativePlan(every=self.every) if self.bar is not None else NativePlan()
+
+    def native_sync(self, k: int, t_ns: int) -> None:
+        self.step(k, t_ns)
 
     def step(self, k: int, t_ns: int) -> None:
         if self.bar is not None and k % self.every == 0:
@@ -219,6 +251,29 @@ class McapLogger(Observer):
                 self.next_flush += self.flush_ns
             self.last_wall_flush = now
             self.client.flush()
+
+    def native_plan(self, ex: Execution) -> NativePlan:
+        # the loop fills self.rows/self.times itself and returns when the block is full or a
+        # row reaches the next flush time: the same rows and sends as step()
+        self.rec = Recorder(every=self.dec, rows=self.rows, times=self.times)
+        self.native_resume()
+        return NativePlan(recorders=[self.rec])
+
+    def native_resume(self) -> None:
+        self.rec.count = self.i
+        self.rec.stop_ns = self.next_flush
+
+    def native_sync(self, k: int, t_ns: int) -> None:
+        if self.ex.pending_events:
+            self._drain()
+        added = self.rec.count - self.i
+        if not added:
+            return
+        self.i = self.rec.count
+        self.logged += added
+        last = int(self.times[self.i - 1])
+        if self.i == self.cap or last >= self.next_flush:
+            self._send(last)
 
     def step(self, k: int, t_ns: int) -> None:
         if self.ex.pending_events:

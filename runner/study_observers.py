@@ -7,6 +7,7 @@ import math
 import numpy as np
 
 from runner.errors import RunError
+from runner.native_loop import NativePlan, Recorder
 from runner.observers import Observer
 
 
@@ -60,6 +61,34 @@ class TrackingObserver(Observer):
             ) from None
         self.idx = np.array(idx)
         self.step(0, ex.t0_ns)
+
+    def native_plan(self, ex) -> NativePlan:
+        # every step's q, dq, qd recorded by the loop; a step out of bounds comes back to step()
+        # (which raises), so the recorded rows never need the divergence test
+        self.rec = Recorder(every=1, rows=np.empty((4096, 9)), times=np.empty(4096, np.int64),
+                            slots=self.idx)  # fmt: skip
+        guards = [(int(i), self.max_angle) for i in self.idx[:3]]
+        guards += [(int(i), self.max_speed) for i in self.idx[3:6]]
+        return NativePlan(recorders=[self.rec], guards=guards)
+
+    def native_sync(self, k: int, t_ns: int) -> None:
+        n = self.rec.count
+        if not n:
+            return
+        self.rec.count = 0
+        rows, times = self.rec.rows[:n], self.rec.times[:n]
+        self.max_abs_q = max(self.max_abs_q, float(np.abs(rows[:, :3]).max()))
+        inside = (times >= self.window_ns[0]) & (times <= self.window_ns[1])
+        if not inside.any():
+            return
+        e = rows[inside, :3] - rows[inside, 6:9]
+        for j in range(3):
+            self.ma[j] = max(self.ma[j], float(np.abs(e[:, j]).max()))
+            # a running sum in step order (accumulate, not a pairwise sum): the same float as
+            # step()'s `sq += e * e`
+            terms = np.concatenate(([self.sumsq[j]], e[:, j] * e[:, j]))
+            self.sumsq[j] = float(np.add.accumulate(terms)[-1])
+        self.samples += int(inside.sum())
 
     def step(self, k: int, t_ns: int) -> None:
         # Called every step: one gather from the state, the rest in plain floats (numpy on
