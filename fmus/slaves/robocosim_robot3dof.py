@@ -68,15 +68,13 @@ class Robot3Dof(RobocosimSlave):
 
     def _compute_output(self, name: str) -> dict[str, Any]:
         plant: RobotPlant = self._model
-        if name == "q":
-            return {"q": plant.q}
-        if name == "dq":
-            return {"dq": plant.dq}
+        if name in ("q", "dq", "limit_violation"):
+            # the state's outputs, read together every step: one evaluation for the three
+            return {"q": plant.q, "dq": plant.dq,
+                    "limit_violation": plant.joint_limit_violation()}
         if name == "v":
             v = self.vector
             return {"v": plant.lumped_term(v("tau"), v("tau_d"), v("mbar"))}
-        if name == "limit_violation":
-            return {"limit_violation": plant.joint_limit_violation()}
         return {}
 
     def _step(self, current_time: float, step_size: float) -> None:
