@@ -28,7 +28,7 @@ from typing import Any
 REPO = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(REPO))
 
-from runner.sweep import run_sweep  # noqa: E402
+from runner.sweep import dask_client, run_sweep  # noqa: E402
 from runner.sweep_config import SweepSpec, parse_sweep  # noqa: E402
 
 SCENARIO = REPO / "scenarios" / "case2_pid.toml"
@@ -53,22 +53,13 @@ def make_spec(folder: Path, samples: int, stop: float, recycle_after: int) -> Sw
 
 
 def timed_sweep(spec: SweepSpec, out: Path, workers: int, fmu_dir: Path) -> tuple[float, Any]:
-    """Run ``spec`` on a fresh LocalCluster of ``workers``; wall time without cluster start."""
-    from distributed import Client, LocalCluster
-
-    cluster = LocalCluster(
-        n_workers=workers, processes=True, threads_per_worker=1, dashboard_address=":0",
-        silence_logs=40,
-    )  # fmt: skip
-    client = Client(cluster)
-    try:
+    """Run ``spec`` on a fresh LocalCluster of ``workers`` (the one ``robocosim sweep`` starts);
+    wall time without the cluster's start."""
+    with dask_client(None, workers) as client:
         client.wait_for_workers(workers)
         t0 = time.perf_counter()
         outcome = run_sweep(spec, out, client=client, fmu_dir=fmu_dir, progress=False)
         return time.perf_counter() - t0, outcome
-    finally:
-        client.close()
-        cluster.close()
 
 
 def burn(case: Any) -> dict[str, Any]:
@@ -90,31 +81,12 @@ def control(tmp: Path, cases: int) -> float:
             "parameter": [{"name": "x.y", "distribution": "uniform", "low": 0.0, "high": 1.0}],
         }
         spec = parse_sweep(data, tmp / "control_sweep.toml")
-        from distributed import Client, LocalCluster
-
-        cluster = LocalCluster(
-            n_workers=workers,
-            processes=True,
-            threads_per_worker=1,
-            dashboard_address=":0",
-            silence_logs=40,
-        )
-        client = Client(cluster)
-        try:
+        with dask_client(None, workers) as client:
             client.wait_for_workers(workers)
             t0 = time.perf_counter()
-            run_sweep(
-                spec,
-                tmp / f"control{workers}",
-                client=client,
-                runner=burn,
-                check=False,
-                progress=False,
-            )
+            run_sweep(spec, tmp / f"control{workers}", client=client, runner=burn, check=False,
+                      progress=False)  # fmt: skip
             times[workers] = time.perf_counter() - t0
-        finally:
-            client.close()
-            cluster.close()
     ratio = times[1] / times[2]
     print(
         f"  control ({cases} x 1 s of CPU, no FMU): 1 worker {times[1]:.2f} s, 2 workers "
