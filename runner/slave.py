@@ -10,9 +10,11 @@ only.
 
 from __future__ import annotations
 
+import atexit
 import ctypes
 import itertools
 import shutil
+import threading
 from collections.abc import Callable
 from ctypes import POINTER, byref, c_char_p, c_double, c_int, c_uint, c_void_p
 from dataclasses import dataclass
@@ -25,6 +27,54 @@ from runner.errors import RunError
 from runner.fmu_archive import extract_fmu
 from runner.fmu_model import Variable
 from runner.scenario import InstanceSpec
+
+
+class ExtractionPool:
+    """Extracted FMU folders of this process, reused by later runs of the same archive.
+
+    Every run used to extract its FMUs anew and load their libraries from the new folder: a
+    library that cannot be unloaded (pythonfmu's keeps a thread) then stays mapped once per run,
+    about 1 MiB per case of a sweep. A folder is handed to one instance at a time (two instances
+    of one FMU in a run get two folders, as before), given back when that instance is freed,
+    unless the instance failed (its library's state is then not trusted), and removed at exit.
+    """
+
+    def __init__(self) -> None:
+        self._free: dict[str, list[Path]] = {}
+        self._all: list[Path] = []
+        self._lock = threading.Lock()
+
+    def take(self, path: Path, sha256: str) -> Path:
+        """A folder holding the archive ``path`` (content hash ``sha256``) for one instance."""
+        with self._lock:
+            free = self._free.get(sha256)
+            while free:
+                folder = free.pop()
+                if folder.is_dir():
+                    return folder
+        folder = extract_fmu(path)
+        with self._lock:
+            self._all.append(folder)
+        return folder
+
+    def give_back(self, sha256: str, folder: Path, reusable: bool) -> None:
+        """Return a folder after its instance was freed (removed if not ``reusable``)."""
+        if reusable:
+            with self._lock:
+                self._free.setdefault(sha256, []).append(folder)
+            return
+        shutil.rmtree(folder, ignore_errors=True)
+
+    def clear(self) -> None:
+        """Remove every folder (at exit)."""
+        with self._lock:
+            folders, self._all, self._free = self._all, [], {}
+        for folder in folders:
+            shutil.rmtree(folder, ignore_errors=True)
+
+
+EXTRACTIONS = ExtractionPool()
+atexit.register(EXTRACTIONS.clear)
 
 STATUS_NAMES = ("OK", "Warning", "Discard", "Error", "Fatal", "Pending")
 FMI_OK, FMI_WARNING, FMI_DISCARD, FMI_ERROR, FMI_FATAL, FMI_PENDING = range(6)
@@ -136,7 +186,7 @@ class Slave:
         """Extract the FMU into a private folder and load its shared library."""
         from fmpy.fmi2 import FMU2Slave
 
-        self.unzip_dir = extract_fmu(self.iface.path)
+        self.unzip_dir = EXTRACTIONS.take(Path(self.iface.path), self.iface.sha256)
         self.fmu = FMU2Slave(
             guid=self.iface.guid,
             unzipDirectory=str(self.unzip_dir),
@@ -277,9 +327,11 @@ class Slave:
             self.fmu = None
 
     def cleanup(self) -> None:
-        """Remove the extraction folder."""
+        """Hand the extraction folder back (kept for a later run of the same FMU if this
+        instance ended without an error)."""
         if self.unzip_dir is not None:
-            shutil.rmtree(self.unzip_dir, ignore_errors=True)
+            reusable = not self.failed and not self.instantiated
+            EXTRACTIONS.give_back(self.iface.sha256, self.unzip_dir, reusable)
             self.unzip_dir = None
 
     def close(self) -> None:

@@ -700,6 +700,13 @@ def _dispatch(
     """Submit the cases, save each record as it completes; returns how many completed."""
     from distributed import as_completed
 
+    if recycle:
+        from runner.sweep_host import prestart_on_worker
+
+        try:  # every worker starts its case child now, while the cases are being submitted
+            client.run(prestart_on_worker, recycle, wait=False)
+        except Exception:  # an old scheduler or a worker that left: the first case starts it
+            pass
     futures = {}
     token = uuid.uuid4().hex[:8]  # a cancelled task of an earlier run may still hold its key
     for c in todo:

@@ -18,6 +18,7 @@ and within a second of its worker's death, so it never outlives its worker.
 from __future__ import annotations
 
 import atexit
+import importlib
 import os
 import pickle
 import signal
@@ -111,6 +112,13 @@ class CaseHost:
             if proc.stdout:
                 proc.stdout.close()
 
+    def ensure_started(self) -> int | None:
+        """Start the child now if there is none (its start then overlaps the dispatch)."""
+        with self._lock:
+            if self.proc is None or self.proc.poll() is not None:
+                self._start()
+            return self.proc.pid if self.proc is not None else None
+
     def run(self, case: Any, runner: Any) -> dict[str, Any]:
         """Run one case in the child: ``runner(case)`` there, its record returned here.
 
@@ -152,6 +160,22 @@ def host_for(recycle_after: int) -> CaseHost:
         return host
 
 
+def prestart(recycle_after: int) -> int | None:
+    """Start this worker's case child ahead of its first case (``Client.run`` at dispatch):
+    the ~0.3 s a fresh Python process takes to start and import the master then no longer
+    delays the worker's first case. Returns the child's pid (None with ``recycle_after = 0``).
+    """
+    if recycle_after < 1:
+        return None
+    return host_for(recycle_after).ensure_started()
+
+
+async def prestart_on_worker(recycle_after: int) -> int | None:
+    """:func:`prestart` as the coroutine ``Client.run(..., wait=False)`` needs (it runs in the
+    worker's event loop; starting the child takes a few milliseconds)."""
+    return prestart(recycle_after)
+
+
 @atexit.register
 def _stop_hosts() -> None:
     for host in list(_HOSTS.values()):
@@ -182,6 +206,10 @@ def _child_main() -> int:
     stdin = sys.stdin.buffer
     _exit_with_parent()
     from runner.sweep import resolve_runner
+
+    # what every co-simulation case needs, imported while the first case is being dispatched
+    for module in ("fmpy.fmi2", "runner.api"):
+        importlib.import_module(module)
 
     while True:
         try:
