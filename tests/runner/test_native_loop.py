@@ -24,6 +24,19 @@ from .conftest import REPO
 SCENARIOS = REPO / "scenarios"
 
 
+@pytest.fixture
+def paper(built_fmus):
+    """``paper(name)``: a committed scenario on the FMUs built for this test session."""
+    fmu_dir = next(iter(built_fmus.values())).parent
+
+    def load(name: str):
+        sc = load_scenario(SCENARIOS / name)
+        sc.fmu_dir = fmu_dir
+        return sc
+
+    return load
+
+
 def _log(path: Path) -> dict[str, tuple[np.ndarray, np.ndarray]]:
     blocks: dict[str, list] = {}
     for ch, t, rows in open_log(path).iter_blocks():
@@ -69,10 +82,10 @@ def _both(monkeypatch, tmp_path: Path, make, observers=lambda: []):
         ("case1_pid.toml", "gauss-seidel", 1, 0.2),
     ],
 )
-def test_same_result_events_and_log(monkeypatch, tmp_path, scenario, algorithm, decimation,
-                                    stop) -> None:  # fmt: skip
+def test_same_result_events_and_log(monkeypatch, tmp_path, paper, scenario, algorithm,
+                                    decimation, stop) -> None:  # fmt: skip
     def make():
-        sc = load_scenario(SCENARIOS / scenario)
+        sc = paper(scenario)
         sc.stop = stop
         sc.data["simulation"]["algorithm"] = algorithm
         sc.data.setdefault("logging", {})["decimation"] = decimation
@@ -82,11 +95,11 @@ def test_same_result_events_and_log(monkeypatch, tmp_path, scenario, algorithm, 
     assert result.ok and result.steps == round(stop / 1e-4)
 
 
-def test_limit_events_and_tracking_metrics_are_the_same(monkeypatch, tmp_path) -> None:
+def test_limit_events_and_tracking_metrics_are_the_same(monkeypatch, tmp_path, paper) -> None:
     # PID starting beyond the +-90 deg limits, at 88 deg amplitude: limit events (returns to
     # Python on a watched value); the tracking observer's window covers two thirds of the run
     def make():
-        sc = load_scenario(SCENARIOS / "case1_pid.toml")
+        sc = paper("case1_pid.toml")
         sc.stop = 1.5
         sc.set("plant.q0", [0.0, math.radians(95.0), math.radians(-93.0)])
         sc.set("source.qd_amplitude", [math.radians(88.0)] * 3)
@@ -102,9 +115,9 @@ def test_limit_events_and_tracking_metrics_are_the_same(monkeypatch, tmp_path) -
     assert (tn.ma, tn.sumsq, tn.max_abs_q) == (tp.ma, tp.sumsq, tp.max_abs_q)  # bit for bit
 
 
-def test_divergence_stops_both_loops_at_the_same_step(monkeypatch, tmp_path) -> None:
+def test_divergence_stops_both_loops_at_the_same_step(monkeypatch, tmp_path, paper) -> None:
     def make():
-        sc = load_scenario(SCENARIOS / "case1_pid.toml")
+        sc = paper("case1_pid.toml")
         sc.stop = 1.0
         sc.set("ctrl.kd", [-50.0, -50.0, -50.0])  # negative damping: the loop runs away
         return sc
@@ -169,7 +182,7 @@ def test_a_warning_lets_the_same_step_go_on(monkeypatch, tmp_path, scenario) -> 
     assert [e.t_ns for e in warnings] == [100_000_000, 101_000_000]
 
 
-def test_an_observer_that_needs_every_step_keeps_the_python_loop(monkeypatch, tmp_path) -> None:
+def test_an_observer_that_needs_every_step_keeps_the_python_loop(paper) -> None:
     class EveryStep:
         def start(self, ex) -> None:
             self.n = 0
@@ -180,7 +193,7 @@ def test_an_observer_that_needs_every_step_keeps_the_python_loop(monkeypatch, tm
         def finish(self, ex, result) -> None:
             pass
 
-    sc = load_scenario(SCENARIOS / "case1_pid.toml")
+    sc = paper("case1_pid.toml")
     sc.stop = 0.01
     obs = EveryStep()
     result = run(sc, log=None, observers=[obs])

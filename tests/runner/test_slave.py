@@ -25,8 +25,9 @@ def _free_folders() -> dict[str, list]:
     return {k: list(v) for k, v in EXTRACTIONS._free.items() if v}
 
 
-def test_a_second_run_reuses_the_extracted_fmus_and_gives_the_same_values() -> None:
+def test_a_second_run_reuses_the_extracted_fmus_and_gives_the_same_values(built_fmus) -> None:
     sc = load_scenario(REPO / "scenarios" / "case2_lnd.toml")
+    sc.fmu_dir = next(iter(built_fmus.values())).parent
     sc.stop = 0.05
     first = run(sc, log=None)
     system = sc.resolve()
