@@ -200,3 +200,17 @@ def test_an_observer_that_needs_every_step_keeps_the_python_loop(paper) -> None:
     assert result.loop == "python" and obs.n == 100
     result = run(sc, log=None)
     assert result.loop == "native"
+
+
+def test_without_a_compiler_the_python_loop_runs(monkeypatch, tmp_path, paper) -> None:
+    import runner.native_loop as native
+
+    monkeypatch.setattr(native, "_library", None)
+    monkeypatch.setattr(native, "_library_error", None)
+    monkeypatch.setenv("ROBOCOSIM_CACHE", str(tmp_path / "cache"))  # nothing compiled there yet
+    monkeypatch.setenv("CC", str(tmp_path / "no-such-compiler"))
+    sc = paper("case1_pid.toml")
+    sc.stop = 0.01
+    result = run(sc, log=None)
+    assert result.ok and result.loop == "python"
+    assert "no-such-compiler" in (native.unavailable_reason() or "")
