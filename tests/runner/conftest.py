@@ -69,3 +69,25 @@ def cli(*args: str, cwd: Path | None = None, timeout: float = 120,
     env["PYTHONPATH"] = str(REPO) + os.pathsep + env.get("PYTHONPATH", "")
     return subprocess.run([sys.executable, "-m", "runner.cli", *args], cwd=cwd, env=env,
                           capture_output=True, text=True, timeout=timeout, check=False)
+
+
+def faulty_scenario(mode: int, stop: float = 2.0, fail_time: float = 0.5, parameters: str = "",
+                    tail: str = "") -> str:  # fmt: skip
+    """Scenario text for ``scenario``: ``RcsFaulty`` as instance ``f``, ``RcsDecay`` as ``d``.
+
+    ``mode`` 0: fine, 1: NaN output, 2: refused step, 3: exception, from ``fail_time`` on;
+    ``parameters``: more lines of ``f``'s parameter table; ``tail``: more tables.
+    """
+    return f"""
+[simulation]
+stop = {stop}
+step = 1e-3
+[instances.f]
+fmu = "{{RcsFaulty}}"
+[instances.f.parameters]
+mode = {mode}
+fail_time = {fail_time}
+{parameters}
+[instances.d]
+fmu = "{{RcsDecay}}"
+{tail}"""

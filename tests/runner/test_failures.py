@@ -15,20 +15,7 @@ import pytest
 
 from runner.log_reader import LogReader
 
-from .conftest import REPO, cli
-
-FAULTY = """
-[simulation]
-stop = 2.0
-step = 1e-3
-[instances.f]
-fmu = "{RcsFaulty}"
-[instances.f.parameters]
-mode = MODE
-fail_time = 0.5
-[instances.d]
-fmu = "{RcsDecay}"
-"""
+from .conftest import REPO, cli, faulty_scenario
 
 
 @pytest.mark.parametrize(
@@ -37,7 +24,7 @@ fmu = "{RcsDecay}"
 )
 def test_mid_run_failure_exit_1_and_log_complete(scenario, tmp_path: Path, mode: int,
                                                  status: str) -> None:
-    path = scenario(FAULTY.replace("MODE", str(mode)))
+    path = scenario(faulty_scenario(mode))
     log = tmp_path / "fail.mcap"
     p = cli("run", str(path), "-o", str(log))
     assert p.returncode == 1, p.stderr

@@ -19,7 +19,7 @@ from runner.api import load_scenario, run
 from runner.log_stream import open_log
 from runner.study_observers import TrackingObserver
 
-from .conftest import REPO
+from .conftest import REPO, faulty_scenario
 
 SCENARIOS = REPO / "scenarios"
 
@@ -129,27 +129,14 @@ def test_divergence_stops_both_loops_at_the_same_step(monkeypatch, tmp_path, pap
     assert result.status == "failed" and "diverged at t =" in result.error
 
 
-FAULTY = """
-[simulation]
-stop = 1.0
-step = 1e-3
-[instances.f]
-fmu = "{RcsFaulty}"
-[instances.f.parameters]
-mode = MODE
-fail_time = 0.5
-limit_on = 0.2
-limit_off = 0.3
-[instances.d]
-fmu = "{RcsDecay}"
-[logging]
-decimation = 3
-"""
+def _faulty(mode: int) -> str:
+    return faulty_scenario(mode, stop=1.0, parameters="limit_on = 0.2\nlimit_off = 0.3",
+                           tail="[logging]\ndecimation = 3")
 
 
 @pytest.mark.parametrize("mode", [1, 2, 3])  # NaN output, refused step, exception
 def test_failures_are_the_same(monkeypatch, tmp_path, scenario, mode) -> None:
-    path = scenario(FAULTY.replace("MODE", str(mode)))
+    path = scenario(_faulty(mode))
     result, _, _ = _both(monkeypatch, tmp_path, lambda: load_scenario(path))
     assert result.status == "failed" and "instance 'f'" in result.error
     assert result.limit_violations == 1
@@ -157,7 +144,7 @@ def test_failures_are_the_same(monkeypatch, tmp_path, scenario, mode) -> None:
 
 def test_a_warning_lets_the_same_step_go_on(monkeypatch, tmp_path, scenario) -> None:
     # fmi2DoStep of instance f returns fmi2Warning (1) at steps 100 and 101: the run goes on
-    path = scenario(FAULTY.replace("MODE", "0"))
+    path = scenario(_faulty(0))
     orig_load = slave_mod.Slave.load
     proto = ctypes.CFUNCTYPE(ctypes.c_int, ctypes.c_void_p, ctypes.c_double, ctypes.c_double,
                              ctypes.c_int)  # fmt: skip

@@ -5,20 +5,7 @@ from __future__ import annotations
 from runner.api import load_scenario, run
 from runner.slave import EXTRACTIONS
 
-from .conftest import REPO
-
-FAULTY = """
-[simulation]
-stop = 0.2
-step = 1e-3
-[instances.f]
-fmu = "{RcsFaulty}"
-[instances.f.parameters]
-mode = MODE
-fail_time = 0.1
-[instances.d]
-fmu = "{RcsDecay}"
-"""
+from .conftest import REPO, faulty_scenario
 
 
 def _free_folders() -> dict[str, list]:
@@ -42,7 +29,7 @@ def test_a_second_run_reuses_the_extracted_fmus_and_gives_the_same_values(built_
 
 
 def test_the_folder_of_a_failed_instance_is_not_reused(scenario) -> None:
-    path = scenario(FAULTY.replace("MODE", "3"))  # f's do_step raises: fmi2Fatal
+    path = scenario(faulty_scenario(3, stop=0.2, fail_time=0.1))  # f raises: fmi2Fatal
     instances = load_scenario(path).resolve().instances
     faulty, decay = instances["f"].fmu.sha256, instances["d"].fmu.sha256
     before = _free_folders()
@@ -53,5 +40,5 @@ def test_the_folder_of_a_failed_instance_is_not_reused(scenario) -> None:
     assert len(after.get(faulty, [])) == max(0, len(before.get(faulty, [])) - 1)
     assert len(after[decay]) == max(1, len(before.get(decay, [])))
     assert all(f.is_dir() for fs in after.values() for f in fs)
-    again = run(load_scenario(scenario(FAULTY.replace("MODE", "0"))), log=None)
+    again = run(load_scenario(scenario(faulty_scenario(0, stop=0.2))), log=None)
     assert again.ok
