@@ -38,7 +38,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from runner.slave import check, runs_in_this_interpreter
+from runner.slave import check, fmi_call_name, runs_in_this_interpreter
 
 if TYPE_CHECKING:
     from runner.execution import Execution
@@ -282,9 +282,7 @@ class NativeLoop:
 
     def _transfer_op(self, kind: int, slave: Slave, tr: Any, phase: int = 0,
                      src: np.ndarray | None = None) -> _Op:  # fmt: skip
-        from runner.slave import _name_of
-
-        name = _name_of(tr.fn)
+        name = fmi_call_name(tr.fn)
         op = _Op()
         op.kind, op.phase, op.direct = kind, phase, int(tr.direct)
         op.type = _REAL if name.endswith("Real") else _INT
@@ -330,23 +328,21 @@ class NativeLoop:
         ``calls`` are the observers' ``step`` methods, in order, for the exceptional steps;
         ``stop[0]`` set (by Ctrl-C) raises KeyboardInterrupt at the next return.
         """
-        ex = self.ex
-        out = _Outcome()
-        plan = byref(self.plan)
-        k = ex.k
-        first_op = 0
-        ex.clock = self.clock  # FMU log messages during the loop take their time from here
+        self.ex.clock = self.clock  # FMU log messages during the loop take their time from here
         try:
-            self._run(calls, stop, k, first_op, out, plan)
+            self._steps(calls, stop)
         finally:
-            ex.clock = None
+            self.ex.clock = None
 
-    def _run(self, calls: list[Callable[[int, int], None]], stop: list[bool], k: int,
-             first_op: int, out: _Outcome, plan: Any) -> None:  # fmt: skip
+    def _steps(self, calls: list[Callable[[int, int], None]], stop: list[bool]) -> None:
         ex = self.ex
         s = ex.system
         t0, h = s.start_ns, s.step_ns
         n = s.n_steps
+        out = _Outcome()
+        plan = byref(self.plan)
+        k = ex.k
+        first_op = 0
         while k < n:
             k_end = min(n, k + CHUNK)
             for e in self.everys:

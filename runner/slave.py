@@ -431,7 +431,7 @@ class Slave:
         if len(transfers) == 1 and transfers[0].direct:
             tr = transfers[0]
             fn, vrs, n, buf = tr.fn, tr.vrs, ctypes.c_size_t(tr.n), tr.buf
-            name = _name_of(fn)
+            name = fmi_call_name(fn)
 
             def get_one(t_ns: int) -> None:
                 st = fn(comp, vrs, n, buf)
@@ -440,7 +440,7 @@ class Slave:
 
             return get_one
         items = [(tr.fn, tr.vrs, ctypes.c_size_t(tr.n), tr.buf, tr.direct, tr.view, tr.slots,
-                  _name_of(tr.fn)) for tr in transfers]
+                  fmi_call_name(tr.fn)) for tr in transfers]
 
         def get_many(t_ns: int) -> None:
             for fn, vrs, n, buf, direct, view, slots, name in items:
@@ -461,7 +461,7 @@ class Slave:
         for tr, (src, _dst) in zip(self.set_inputs, self.gather, strict=True):
             staging = tr.view if tr.direct else np.empty(tr.n)
             items.append((tr.fn, tr.vrs, ctypes.c_size_t(tr.n), tr.buf, tr.direct, tr.view,
-                          tr.slots, src, staging, _name_of(tr.fn)))
+                          tr.slots, src, staging, fmi_call_name(tr.fn)))
         if len(items) == 1 and items[0][4]:
             fn, vrs, n, buf, _d, view, _s, src, _st, name = items[0]
 
@@ -505,5 +505,6 @@ def runs_in_this_interpreter(iface: Any) -> bool:
     return (iface.generation_tool or "").startswith("PythonFMU")
 
 
-def _name_of(fn: Any) -> str:
+def fmi_call_name(fn: Any) -> str:
+    """The FMI function's name (``fmi2GetReal``) of a ctypes function pointer."""
     return getattr(fn, "__name__", "fmi2Call")
