@@ -581,7 +581,7 @@ class ControllerSlave(RobocosimSlave):
         if self._output("tau") is None:
             return {}
         diagnostics = self._model.diagnostics()
-        return {key: tuple(float(x) for x in diagnostics[key])
+        return {key: tuple(map(float, diagnostics[key]))
                 for key, _, _ in self.DIAGNOSTICS if key in diagnostics}
 
     def _step(self, current_time: float, step_size: float) -> None:
