@@ -11,8 +11,12 @@ Variants, each measured in its own fresh process (same machine, same run):
     variable;
 (p) (b) with the master's Python loop instead of its native loop (``ROBOCOSIM_NATIVE_LOOP=0``).
 
-Printed: µs per step of each and the ratios b/a, c/b, d/b (issue targets: b/a <= 1.5,
-c/b <= 1.25, d/b >= 2). ``--profile`` prints where (b)'s and (c)'s time goes: the time
+The machine's speed drifts over seconds (shared cores), so the variants run in ``--rounds``
+rounds (default 5), each round in a rotated order; a ratio is taken within one round, where its
+two variants ran seconds apart. Printed: µs per step of each variant in each round, every
+round's ratios b/a, c/b, d/b, their median, and the ratio of each variant's best time (the
+least disturbed run, as ``timeit`` reports) (issue targets: b/a <= 1.5, c/b <= 1.25,
+d/b >= 2). ``--profile`` prints where (b)'s and (c)'s time goes: the time
 inside each instance's FMI calls against the master's own (of the Python loop: the timing
 wrappers are Python functions, which the native loop cannot call), and a cProfile of (b).
 ``--memory`` also runs the case-1 NDLC scenario for 10 s and 90 s of simulated time with full
@@ -25,6 +29,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import statistics
 import subprocess
 import sys
 import tempfile
@@ -252,9 +257,13 @@ def main() -> None:
     ap.add_argument("--profile", action="store_true",
                     help="time inside each FMI call for (b) and (c), and a cProfile of (b)")
     ap.add_argument("--memory", action="store_true", help="also the 10 s / 90 s RSS runs")
-    ap.add_argument("--only", help="comma-separated subset of direct,master,logged,naive")
+    ap.add_argument("--only", help="comma-separated subset of direct,master,logged,naive,python")
+    ap.add_argument("--rounds", type=int, default=5,
+                    help="rounds of all variants (ratios are taken within a round)")
     ap.add_argument("--child", help=argparse.SUPPRESS)
     args = ap.parse_args()
+    if args.rounds < 1:
+        ap.error("--rounds must be at least 1")
     if args.child:
         _child(args.child, args.steps, args.fmu_dir, args.profile)
         return
@@ -263,21 +272,30 @@ def main() -> None:
              "logged": "(c) master, full logging", "naive": "(d) naive fmpy per variable",
              "python": "(p) master, Python loop"}
     chosen = args.only.split(",") if args.only else list(names)
-    res = {}
-    print(f"NDLC closed loop, h = 50 us, {args.steps} steps, each variant in a fresh process")
+    rounds: list[dict[str, dict]] = []
+    print(f"NDLC closed loop, h = 50 us, {args.steps} steps, each variant in a fresh process, "
+          f"{args.rounds} round(s)")
+    for r in range(args.rounds):
+        order = chosen[r % len(chosen):] + chosen[:r % len(chosen)]
+        res = {v: _run_child(v, args.steps, fmu_dir) for v in order}
+        rounds.append(res)
+        print(f"  round {r + 1}: " + ", ".join(
+            f"{names[v][:3]} {res[v]['us']:.1f}" for v in chosen) + " us/step", flush=True)
     for v in chosen:
-        res[v] = _run_child(v, args.steps, fmu_dir)
-        print(f"  {names[v]:32s} {res[v]['us']:8.1f} us/step   peak RSS {res[v]['rss_mb']:6.0f} MB",
-              flush=True)
-    us = {k: v["us"] for k, v in res.items()}
-    if "direct" in us and "master" in us:
-        print(f"  b/a = {us['master'] / us['direct']:.2f}   (target <= 1.5)")
-    if "logged" in us and "master" in us:
-        print(f"  c/b = {us['logged'] / us['master']:.2f}   (target <= 1.25)")
-    if "naive" in us and "master" in us:
-        print(f"  d/b = {us['naive'] / us['master']:.2f}   (target >= 2)")
-    if "python" in us and "master" in us:
-        print(f"  p/b = {us['python'] / us['master']:.2f}   (the native loop's gain)")
+        us_v = [res[v]["us"] for res in rounds]
+        rss_v = max(res[v]["rss_mb"] for res in rounds)
+        print(f"  {names[v]:32s} {statistics.median(us_v):8.1f} us/step (median; "
+              f"{min(us_v):.1f}-{max(us_v):.1f})   peak RSS {rss_v:6.0f} MB")
+    ratios = [("b/a", "master", "direct", "(target <= 1.5)"),
+              ("c/b", "logged", "master", "(target <= 1.25)"),
+              ("d/b", "naive", "master", "(target >= 2)"),
+              ("p/b", "python", "master", "(the native loop's gain)")]
+    for label, num, den, note in ratios:
+        if num in chosen and den in chosen:
+            per = [res[num]["us"] / res[den]["us"] for res in rounds]
+            best = min(res[num]["us"] for res in rounds) / min(res[den]["us"] for res in rounds)
+            print(f"  {label} = {statistics.median(per):.2f}   {note}; per round "
+                  + ", ".join(f"{x:.2f}" for x in per) + f"; best of each {best:.2f}")
     if args.profile:
         for v in ("split-master", "split-logged", "prof-master"):
             _run_child(v, args.steps, fmu_dir, profile=True)

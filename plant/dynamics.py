@@ -156,6 +156,81 @@ def lumped_term(q: Vec3, dq: Vec3, tau: Vec3, tau_d: Vec3, mbar: Vec3, p: RobotP
     return (tau[0] / mbar[0] - ddq[0], tau[1] / mbar[1] - ddq[1], tau[2] / mbar[2] - ddq[2])
 
 
+def make_lumped_term(p: RobotParams):
+    """Return a fast ``f(q, dq, tau, tau_d, mbar) -> v`` equal to :func:`lumped_term` to the bit.
+
+    The plant outputs v every step a log asks for it. :func:`lumped_term` goes through four
+    functions that each look up the parameters and evaluate the same sines and cosines again;
+    here each is evaluated once and the parameter products are bound as locals, with every
+    floating-point operation kept in the order of :func:`acceleration` (a product of
+    parameters is precomputed only where the reference evaluates it first, left to right), so
+    that the result is identical, not just close.
+    """
+    l1, l2, l3 = p.lengths
+    m2, m3, m4 = p.masses
+    a1, a2, a3 = p.friction
+    m2l1l1 = m2 * l1 * l1
+    m3l2l2 = m3 * l2 * l2
+    l2l2_l3l3 = l2 * l2 + l3 * l3
+    two_l2l3 = 2.0 * l2 * l3
+    l2l3 = l2 * l3
+    l3l3 = l3 * l3
+    m33 = m4 * l3 * l3
+    m4l2l3 = m4 * l2 * l3
+    k1 = -2.0 * m3
+    k2 = 2.0 * m4
+    printed_coriolis = p.coriolis_model == "printed"
+    ng0 = -p.g0
+    if p.gravity_model == "printed":
+        ga, gb, gc = 2.0 * l2, l3, ng0 * l3
+    else:
+        ga, gb, gc = (m3 + m4) * l2, m4 * l3, ng0 * m4 * l3
+    sin = _sin
+    cos = _cos
+
+    def lumped(q: Vec3, dq: Vec3, tau: Vec3, tau_d: Vec3, mbar: Vec3) -> Vec3:
+        q2 = q[1]
+        q23 = q2 + q[2]
+        c2 = cos(q2)
+        c3 = cos(q[2])
+        c23 = cos(q23)
+        s2 = sin(q2)
+        s3 = sin(q[2])
+        s23 = sin(q23)
+        r3 = l1 + l2 * c2
+        r4 = r3 + l3 * c23
+        m11 = m2l1l1 + m3 * r3 * r3 + m4 * r4 * r4
+        m22 = m3l2l2 + m4 * (l2l2_l3l3 + two_l2l3 * c3)
+        m23 = m4 * (l2l3 * c3 + l3l3)
+        d1, d2, d3 = dq
+        l23s3 = m4l2l3 * s3
+        v1 = k1 * r3 * l2 * s2 * d2 * d1 - k2 * r4 * (l2 * d2 * s2 + (d2 + d3) * l3 * s23) * d1
+        v2 = (
+            -2.0 * l23s3 * d2 * d3
+            - l23s3 * d3 * d3
+            + l2 * s2 * r3 * m3 * d1 * d1
+            + m4 * (l2 * s2 + l3 * s23) * r4 * d1 * d1
+        )
+        v3 = m4 * r4 * l3 * s23 * d1 * d1 + l23s3 * d2 * d2
+        if printed_coriolis:
+            v3 += 2.0 * l23s3 * d2 * d3
+        g2 = ng0 * (ga * c2 + gb * c23)
+        g3 = gc * c23
+        t1, t2, t3 = tau
+        # joint 1 has no gravity term: x - 0.0 is x, so it is left out
+        r1 = t1 - v1 - a1 * d1 - tau_d[0]
+        r2 = t2 - v2 - g2 - a2 * d2 - tau_d[1]
+        rr3 = t3 - v3 - g3 - a3 * d3 - tau_d[2]
+        det = m22 * m33 - m23 * m23
+        return (
+            t1 / mbar[0] - r1 / m11,
+            t2 / mbar[1] - (m33 * r2 - m23 * rr3) / det,
+            t3 / mbar[2] - (m22 * rr3 - m23 * r2) / det,
+        )
+
+    return lumped
+
+
 def make_state_derivative(p: RobotParams):
     """Return a fast ``f(q1, q2, q3, w1, w2, w3, r1, r2, r3) -> 6 floats`` for the integrator.
 

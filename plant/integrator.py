@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import math
 
-from plant.dynamics import lumped_term, make_state_derivative
+from plant.dynamics import make_lumped_term, make_state_derivative
 from plant.params import RobotParams, Vec3
 
 # A relative slack so that h = 1e-3 with max_step = 1e-4 gives 10 substeps, not 11, despite
@@ -50,6 +50,7 @@ class RobotPlant:
         substep_count(1.0, max_step)  # validates max_step
         self.max_step = float(max_step)
         self._deriv = make_state_derivative(self.params)
+        self._lumped = make_lumped_term(self.params)
         self._x = (*map(float, q0), *map(float, dq0))
         if len(self._x) != 6 or not all(math.isfinite(v) for v in self._x):
             raise ValueError(f"initial state q0={q0!r}, dq0={dq0!r}: expected 3+3 finite numbers")
@@ -115,8 +116,12 @@ class RobotPlant:
     def lumped_term(
         self, tau: Vec3, tau_d: Vec3 = (0.0, 0.0, 0.0), mbar: Vec3 = (1.0, 1.0, 1.0)
     ) -> Vec3:
-        """Lumped term v of (3) at the current state (rad/s²); see :func:`lumped_term`."""
-        return lumped_term(self.q, self.dq, tau, tau_d, mbar, self.params)
+        """Lumped term v of (3) at the current state (rad/s²).
+
+        Same value as :func:`plant.dynamics.lumped_term` of :attr:`q`, :attr:`dq`.
+        """
+        x = self._x
+        return self._lumped(x[0:3], x[3:6], tau, tau_d, mbar)
 
     def joint_limit_violation(self) -> tuple[bool, bool, bool]:
         """Per joint, whether q lies outside ``[q_min, q_max]`` (limits are only monitored)."""

@@ -15,7 +15,7 @@ from plant import (
     lumped_term,
     mass_matrix,
 )
-from plant.dynamics import make_state_derivative
+from plant.dynamics import make_lumped_term, make_state_derivative
 
 RNG = np.random.default_rng(20210329)
 CONSISTENT = RobotParams(coriolis_model="consistent")
@@ -153,6 +153,22 @@ def test_lumped_term_equals_eq3_expression():
         )
         got = lumped_term(q, dq, tuple(tau), tuple(tau_d), mbar, p)
         np.testing.assert_allclose(got, expected, rtol=1e-10, atol=1e-9)
+
+
+@pytest.mark.parametrize("coriolis", ["printed", "consistent"])
+@pytest.mark.parametrize("gravity", ["printed", "physical"])
+def test_fast_lumped_term_is_the_reference_to_the_bit(coriolis, gravity):
+    # the plant FMU's output v comes from the fast form: logs must not depend on which one ran
+    p = RobotParams(
+        coriolis_model=coriolis, gravity_model=gravity,
+        masses=tuple(RNG.uniform(0.5, 3.0, 3)), friction=tuple(RNG.uniform(0.0, 2.0, 3)),
+    )  # fmt: skip
+    fast = make_lumped_term(p)
+    for q, dq in random_states(500):
+        tau = tuple(RNG.uniform(-50, 50, 3))
+        tau_d = tuple(RNG.uniform(-10, 10, 3))
+        mbar = tuple(RNG.uniform(0.2, 3.0, 3))
+        assert fast(q, dq, tau, tau_d, mbar) == lumped_term(q, dq, tau, tau_d, mbar, p)
 
 
 def test_invalid_model_reading_is_refused():

@@ -60,3 +60,15 @@ def test_disturbance_enters_like_negative_torque():
     a.step(1e-3, (1.0, 2.0, 3.0), (0.5, 0.0, -1.0))
     b.step(1e-3, (0.5, 2.0, 4.0))
     np.testing.assert_allclose(a.get_state(), b.get_state(), rtol=0, atol=1e-15)
+
+
+def test_lumped_term_is_eq3_at_the_current_state():
+    params = RobotParams(coriolis_model="consistent", gravity_model="physical")
+    plant = RobotPlant(params, q0=(0.4, -0.7, 1.1), dq0=(0.5, -1.0, 2.0))
+    for k in range(5):
+        plant.step(1e-3, torque(k * 1e-3))
+        tau, tau_d, mbar = torque(k * 1e-3), (0.3, -0.2, 0.1), (0.8, 1.2, 1.5)
+        v = plant.lumped_term(tau, tau_d, mbar)
+        # (3): q'' + v = Mbar^-1 tau at the state the plant holds
+        ddq = acceleration(plant.q, plant.dq, tau, tau_d, params)
+        np.testing.assert_allclose(np.add(ddq, v), np.divide(tau, mbar), rtol=1e-12, atol=1e-12)
