@@ -10,7 +10,10 @@ pythonfmu 0.7.0 writes the archive; this module then
   ``<id>_pythonfmu.so``), so that a host that is not a Python process can load the FMU;
 - writes ``resources/robocosim_python.cfg``: the building interpreter's executable and shared
   libpython, which the shim loads in such hosts (see the README, "Using the FMUs in another
-  tool"), and ``resources/robocosim_build.json``: the hash that decides whether a rebuild is due.
+  tool"), and ``resources/robocosim_build.json``: the hash that decides whether a rebuild is due;
+- ships ``resources/robocosim_module_isolation.py``, which the shim runs so that the FMU uses
+  the Python packages it ships and a Python host's own modules stay as they were, and the
+  bytecode of every shipped module for the building interpreter.
 
 The builder ships ``plant/``, ``controller/`` and the slave kit inside each FMU's resources.
 """
@@ -19,8 +22,10 @@ from __future__ import annotations
 
 import hashlib
 import importlib
+import importlib.util
 import json
 import os
+import py_compile
 import re
 import shutil
 import subprocess
@@ -36,6 +41,9 @@ from xml.etree import ElementTree as ET
 REPO = Path(__file__).resolve().parent.parent
 FMUS_DIR = REPO / "fmus"
 SHIM_SOURCE = FMUS_DIR / "native" / "pythonfmu_shim.c"
+# run by the shim around fmi2Instantiate/fmi2Reset (keeps the FMU's modules out of the host's)
+MODULE_ISOLATION_SOURCE = FMUS_DIR / "native" / "module_isolation.py"
+MODULE_ISOLATION = "resources/robocosim_module_isolation.py"
 DEFAULT_OUT = Path("build") / "fmus"
 
 # FMU name -> slave script (module) in fmus/slaves/.
@@ -105,7 +113,7 @@ def _source_files(name: str) -> list[Path]:
         files += sorted(p for p in (REPO / package).rglob("*.py") if "__pycache__" not in p.parts)
     files += [FMUS_DIR / f for f in SHIPPED_FMUS_FILES]
     files += [FMUS_DIR / "slaves" / f"{FMU_SCRIPTS[name]}.py", Path(__file__).resolve()]
-    files.append(SHIM_SOURCE)
+    files += [SHIM_SOURCE, MODULE_ISOLATION_SOURCE]
     return files
 
 
@@ -286,12 +294,34 @@ def _run_pythonfmu(name: str, work: Path) -> Path:
     return Path(fmu)
 
 
+def _bytecode(name: str, source: bytes, scratch: Path) -> bytes:
+    """Bytecode of one shipped module for the building interpreter (the one the FMU runs).
+
+    Hash-checked (PEP 552): valid whatever modification times an unpacking host gives the
+    files, so an FMU's first instantiation in a process imports its modules without compiling
+    them (tens of milliseconds per FMU, every process, and Python may not be allowed to write
+    ``__pycache__`` there).
+    """
+    py = scratch / "bytecode_source.py"
+    py.write_bytes(source)
+    pyc = scratch / "bytecode.pyc"
+    py_compile.compile(str(py), cfile=str(pyc), dfile=name, doraise=True,
+                       invalidation_mode=py_compile.PycInvalidationMode.CHECKED_HASH)
+    return pyc.read_bytes()
+
+
 def _assemble(
     name: str, raw: Path, shim: Path, runtime: PythonRuntime, digest: str, target: Path
 ) -> None:
     feedthrough = _slave_class(name).feedthrough()
     tmp = target.with_name(f".{target.name}.tmp")
     with zipfile.ZipFile(raw) as src, zipfile.ZipFile(tmp, "w", zipfile.ZIP_DEFLATED) as dst:
+        library = hashlib.sha256()  # the shipped packages, without the slave script
+        slave_script = f"resources/{FMU_SCRIPTS[name]}.py"
+        for item in sorted(src.infolist(), key=lambda i: i.filename):
+            if (item.filename.startswith("resources/") and item.filename.endswith(".py")
+                    and item.filename != slave_script):
+                library.update(item.filename.encode() + b"\0" + src.read(item.filename) + b"\0")
         for item in src.infolist():
             if item.filename.startswith("binaries/"):
                 continue  # replaced below; win64 is dropped: only linux64 is built and tested
@@ -299,11 +329,17 @@ def _assemble(
             if item.filename == "modelDescription.xml":
                 data = fix_model_description(data, feedthrough)
             dst.writestr(item.filename, data)
+            if item.filename.startswith("resources/") and item.filename.endswith(".py"):
+                dst.writestr(importlib.util.cache_from_source(item.filename),
+                             _bytecode(item.filename, data, raw.parent))
         pythonfmu_lib = src.read(f"binaries/linux64/{name}.so")
         dst.writestr(f"binaries/linux64/{name}_pythonfmu.so", pythonfmu_lib)
         dst.write(shim, f"binaries/linux64/{name}.so")
         dst.writestr(PYTHON_CFG, runtime.config_text())
-        dst.writestr(BUILD_INFO, json.dumps({"source_hash": digest}, indent=1))
+        dst.write(MODULE_ISOLATION_SOURCE, MODULE_ISOLATION)
+        # library_hash: FMUs that ship the same packages share one import of them in a process
+        dst.writestr(BUILD_INFO, json.dumps(
+            {"source_hash": digest, "library_hash": library.hexdigest()}, indent=1))
     os.replace(tmp, target)
 
 

@@ -6,11 +6,6 @@ from pathlib import Path
 
 import pytest
 
-# The installed pythonfmu, imported before any FMU runs in this process: a robocosim FMU puts its
-# resources folder (which ships pythonfmu's Python part, without the builder's binaries) first
-# on sys.path, and the test FMUs are built with pythonfmu's builder.
-import pythonfmu.builder  # noqa: F401
-
 
 @pytest.fixture(scope="session")
 def built_fmus(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:

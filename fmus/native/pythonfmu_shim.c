@@ -160,6 +160,7 @@ typedef struct {
     fmi2CallbackFunctions host;
     fmi2CallbackFunctions mine;
     char* instance_name;
+    char* resources;     /* plain path of the FMU's resources folder */
     int host_logging;
     size_t n_categories;
     char** categories;
@@ -221,6 +222,7 @@ static struct {
     PyObject* (*call)(PyObject*, ...);
     PyObject* (*dict_getitem)(PyObject*, PyObject*);
     int (*dict_delitem)(PyObject*, PyObject*);
+    int (*dict_setitem)(PyObject*, PyObject*, PyObject*);
     PyObject* (*long_from_ulong)(unsigned long);
     long (*long_as_long)(PyObject*);
     unsigned long (*thread_ident)(void);
@@ -239,6 +241,7 @@ static struct {
     void (*err_clear)(void);
     PyObject* (*str)(PyObject*);
     const char* (*utf8)(PyObject*);
+    PyObject* (*unicode_from)(const char*);
     void (*incref)(PyObject*);
     void (*decref)(PyObject*);
 } py;
@@ -260,6 +263,7 @@ static int python_api_ready(void)
     LOOKUP(call, "PyObject_CallFunctionObjArgs")
     LOOKUP(dict_getitem, "PyDict_GetItem")
     LOOKUP(dict_delitem, "PyDict_DelItem")
+    LOOKUP(dict_setitem, "PyDict_SetItem")
     LOOKUP(long_from_ulong, "PyLong_FromUnsignedLong")
     LOOKUP(long_as_long, "PyLong_AsLong")
     LOOKUP(thread_ident, "PyThread_get_thread_ident")
@@ -278,6 +282,7 @@ static int python_api_ready(void)
     LOOKUP(err_clear, "PyErr_Clear")
     LOOKUP(str, "PyObject_Str")
     LOOKUP(utf8, "PyUnicode_AsUTF8")
+    LOOKUP(unicode_from, "PyUnicode_FromString")
     LOOKUP(incref, "Py_IncRef")
     LOOKUP(decref, "Py_DecRef")
 #undef LOOKUP
@@ -332,6 +337,134 @@ static int fast_path_wanted(void)
 {
     const char* env = getenv("ROBOCOSIM_FMU_FAST_PATH");
     return env == NULL || strcmp(env, "0") != 0;
+}
+
+/* ---- the FMU's Python modules kept apart from the host's ---------------------------------
+ * resources/robocosim_module_isolation.py (fmus/native/module_isolation.py) runs once per
+ * process as the private module ISOLATION_MODULE (its cache of each FMU's modules must outlive
+ * this library, which a host may unload and load again); its enter() and leave() run around
+ * pythonfmu's fmi2Instantiate and fmi2Reset, so that the FMU imports and uses the packages it
+ * ships, and the host's sys.modules and sys.path are as before afterwards. Without the file
+ * (or if it fails), the modules are shared as pythonfmu shares them. */
+#define ISOLATION_FILE "robocosim_module_isolation.py"
+#define ISOLATION_MODULE "_robocosim_module_isolation_1"
+static int isolation_state = -1; /* -1 not loaded yet, 0 unavailable, 1 ready */
+static PyObject* isolation_enter_fn = NULL;
+static PyObject* isolation_leave_fn = NULL;
+
+static char* read_text_file(const char* path)
+{
+    FILE* f = fopen(path, "rb");
+    if (f == NULL) return NULL;
+    char* buf = NULL;
+    if (fseek(f, 0, SEEK_END) == 0) {
+        long n = ftell(f);
+        if (n >= 0 && n < (1L << 20) && fseek(f, 0, SEEK_SET) == 0) {
+            buf = (char*)malloc((size_t)n + 1);
+            if (buf != NULL && fread(buf, 1, (size_t)n, f) == (size_t)n) {
+                buf[n] = '\0';
+            } else {
+                free(buf);
+                buf = NULL;
+            }
+        }
+    }
+    fclose(f);
+    return buf;
+}
+
+/* The isolation module: the one this process already has, or a new one from the FMU's file.
+ * New reference or NULL. With the GIL held. */
+static PyObject* isolation_module(const char* resources)
+{
+    PyObject* sys = py.import_module("sys");
+    PyObject* modules = sys ? py.getattr(sys, "modules") : NULL;
+    PyObject* key = py.unicode_from(ISOLATION_MODULE);
+    PyObject* module = modules && key ? py.dict_getitem(modules, key) : NULL; /* borrowed */
+    if (module != NULL) {
+        py.incref(module);
+    } else if (modules != NULL && key != NULL) {
+        char path[4400];
+        snprintf(path, sizeof path, "%s/%s", resources, ISOLATION_FILE);
+        char* text = read_text_file(path);
+        PyObject* builtins = text ? py.import_module("builtins") : NULL;
+        PyObject* types = text ? py.import_module("types") : NULL;
+        PyObject* compile = builtins ? py.getattr(builtins, "compile") : NULL;
+        PyObject* exec = builtins ? py.getattr(builtins, "exec") : NULL;
+        PyObject* module_type = types ? py.getattr(types, "ModuleType") : NULL;
+        PyObject* src = text ? py.unicode_from(text) : NULL;
+        PyObject* name = py.unicode_from(path);
+        PyObject* mode = py.unicode_from("exec");
+        free(text);
+        PyObject* code = compile && src && name && mode
+                             ? py.call(compile, src, name, mode, NULL) : NULL;
+        PyObject* fresh = code && module_type ? py.call(module_type, key, NULL) : NULL;
+        PyObject* ns = fresh ? py.getattr(fresh, "__dict__") : NULL;
+        PyObject* done = ns && exec ? py.call(exec, code, ns, NULL) : NULL;
+        if (done != NULL && py.dict_setitem(modules, key, fresh) == 0) {
+            module = fresh;
+            fresh = NULL;
+        }
+        PyObject* refs[] = {builtins, types, compile, exec, module_type, src, name, mode, code,
+                            fresh, ns, done};
+        for (size_t i = 0; i < sizeof refs / sizeof refs[0]; ++i) {
+            if (refs[i] != NULL) py.decref(refs[i]);
+        }
+    }
+    if (key != NULL) py.decref(key);
+    if (modules != NULL) py.decref(modules);
+    if (sys != NULL) py.decref(sys);
+    py.err_clear();
+    return module;
+}
+
+/* With the GIL held. */
+static int isolation_ready(const char* resources)
+{
+    if (isolation_state >= 0) return isolation_state;
+    isolation_state = 0;
+    PyObject* module = isolation_module(resources);
+    if (module == NULL) return 0;
+    isolation_enter_fn = py.getattr(module, "enter");
+    isolation_leave_fn = py.getattr(module, "leave");
+    py.decref(module);
+    if (isolation_enter_fn != NULL && isolation_leave_fn != NULL) {
+        isolation_state = 1;
+    } else {
+        clear_ref(&isolation_enter_fn);
+        clear_ref(&isolation_leave_fn);
+    }
+    py.err_clear();
+    return isolation_state;
+}
+
+/* The token to give back to isolation_leave (NULL: nothing to undo). No GIL held. */
+static PyObject* isolation_enter(const char* resources)
+{
+    if (resources == NULL || !python_api_ready()) return NULL;
+    PyGILState_STATE gil = py.gil_ensure();
+    PyObject* token = NULL;
+    if (isolation_ready(resources)) {
+        PyObject* res = py.unicode_from(resources);
+        token = res ? py.call(isolation_enter_fn, res, NULL) : NULL;
+        if (res != NULL) py.decref(res);
+    }
+    py.err_clear();
+    py.gil_release(gil);
+    return token;
+}
+
+static void isolation_leave(const char* resources, PyObject* token)
+{
+    if (token == NULL) return;
+    PyGILState_STATE gil = py.gil_ensure();
+    PyObject* res = py.unicode_from(resources);
+    PyObject* r = res ? py.call(isolation_leave_fn, res, token, NULL) : NULL;
+    if (r != NULL) py.decref(r);
+    if (res != NULL) py.decref(res);
+    py.decref(token);
+    py.err_clear();
+    py.gil_release(gil);
 }
 
 /* Take the slave that this thread just built out of the hand-off table (NULL if none). */
@@ -857,21 +990,25 @@ EXPORT fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType, 
     w->mine.componentEnvironment = w;
     w->host_logging = loggingOn ? 1 : 0;
     w->instance_name = strdup(instanceName ? instanceName : "");
+    w->resources = strdup(resources);
     w->worst = fmi2OK;
     /* pythonfmu wants the plain path of the resources directory, in a file URI. */
     char uri[4300];
     snprintf(uri, sizeof uri, "file://%s", resources);
     pthread_mutex_lock(&load_lock);
+    PyObject* modules = isolation_enter(resources);
     prepay_module_dict_reference(resources);
     w->inner = real_fmi2Instantiate(instanceName, fmuType, guid, uri, &w->mine, visible, 1);
     real_finalizePythonInterpreter();
+    if (w->inner != NULL) fast_attach(w); /* the hand-off table is in the FMU's slave kit */
+    isolation_leave(resources, modules);
     pthread_mutex_unlock(&load_lock);
     if (w->inner == NULL) {
         free(w->instance_name);
+        free(w->resources);
         free(w);
         return NULL;
     }
-    fast_attach(w);
     return (fmi2Component)w;
 }
 
@@ -896,6 +1033,7 @@ EXPORT void fmi2FreeInstance(fmi2Component c)
     if (!w->pythonfmu_fatal) real_fmi2FreeInstance(w->inner);
     free_categories(w);
     free(w->instance_name);
+    free(w->resources);
     free(w);
 }
 
@@ -963,14 +1101,16 @@ EXPORT fmi2Status fmi2Reset(fmi2Component c)
     if (w == NULL) return fmi2Error;
     if (w->fatal) return fmi2Fatal;
     w->worst = fmi2OK;
+    PyObject* modules = isolation_enter(w->resources);
     fmi2Status s = real_fmi2Reset(w->inner);
     if (s < fmi2Error && w->worst > s) s = w->worst;
     if (s == fmi2Fatal) {
         w->fatal = w->pythonfmu_fatal = 1;
         fast_detach(w);
-        return s;
+    } else {
+        fast_attach(w); /* pythonfmu's reset builds a new slave object */
     }
-    fast_attach(w); /* pythonfmu's reset builds a new slave object */
+    isolation_leave(w->resources, modules);
     return s;
 }
 EXPORT fmi2Status fmi2GetReal(fmi2Component c, const fmi2ValueReference vr[], size_t n,

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import importlib.util
 import zipfile
 from pathlib import Path
 
@@ -101,8 +102,27 @@ def test_fmu_layout_ships_the_math_and_the_loader(built_fmus: dict[str, Path]) -
     assert "binaries/linux64/NdlcController.so" in names  # the loader shim
     assert "binaries/linux64/NdlcController_pythonfmu.so" in names
     assert not any(n.startswith("binaries/win64") for n in names)
-    assert not any("__pycache__" in n for n in names)
+    assert "resources/robocosim_module_isolation.py" in names
     assert "executable=" in config and "libpython=" in config
+
+
+def test_shipped_bytecode_is_hash_checked_against_the_shipped_source(built_fmus) -> None:
+    # PEP 552 header: magic, flags (1 = hash-based, 2 = check the source), source hash
+    with zipfile.ZipFile(built_fmus["Robot3Dof"]) as zf:
+        names = set(zf.namelist())
+        sources = sorted(n for n in names if n.startswith("resources/") and n.endswith(".py")
+                         and n != builder.MODULE_ISOLATION)  # run by the loader, not imported
+        assert "resources/plant/dynamics.py" in sources
+        for source in sources:
+            pyc = importlib.util.cache_from_source(source)
+            assert pyc in names, pyc
+            header = zf.read(pyc)[:16]
+            assert header[:4] == importlib.util.MAGIC_NUMBER
+            assert int.from_bytes(header[4:8], "little") == 0b11
+            assert header[8:16] == importlib.util.source_hash(zf.read(source))
+        # no bytecode without its source (nothing stale from a working tree)
+        pycs = {n for n in names if n.endswith(".pyc")}
+        assert pycs == {importlib.util.cache_from_source(n) for n in sources}
 
 
 def test_build_all_skips_up_to_date_fmus(built_fmus: dict[str, Path]) -> None:

@@ -82,6 +82,16 @@ def test_reset_takes_the_new_slave_object(open_fmu) -> None:
     assert _paths(inst) == [DIRECT, DIRECT]
 
 
+def _fmu_slave_kit_class(open_fmu, name: str) -> type:
+    """The slave kit's base class as the FMU ``name`` runs it: its own copy, not this process'."""
+    probe = open_fmu(name, "probe")
+    slave = next(o for o in gc.get_objects()
+                 if type(o).__name__ == name and getattr(o, "instance_name", None) == "probe")
+    base = next(c for c in type(slave).__mro__ if c.__name__ == slavekit.RobocosimSlave.__name__)
+    probe.free()
+    return base
+
+
 @pytest.mark.parametrize("fast", ["1", "0"])
 def test_an_exception_in_the_slave_is_fatal_with_its_message(open_fmu, monkeypatch, fast) -> None:
     monkeypatch.setenv("ROBOCOSIM_FMU_FAST_PATH", fast)
@@ -89,7 +99,8 @@ def test_an_exception_in_the_slave_is_fatal_with_its_message(open_fmu, monkeypat
     def broken(self, current_time: float, step_size: float) -> bool:
         raise ZeroDivisionError("injected failure in do_step")
 
-    monkeypatch.setattr(slavekit.RobocosimSlave, "do_step", broken)
+    # patched before the instance is created: the loader binds do_step when it attaches
+    monkeypatch.setattr(_fmu_slave_kit_class(open_fmu, "SineSource"), "do_step", broken)
     inst = open_fmu("SineSource")
     inst.initialize()
     with pytest.raises(FMICallException) as info:
