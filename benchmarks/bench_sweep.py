@@ -6,9 +6,13 @@ Run from the repository root (builds the FMUs into build/fmus if needed)::
     python benchmarks/bench_sweep.py --no-endurance  # speedup only
 
 1. Speedup: the same 8 PID cases (case 2, 3 s at h = 1 ms, masses +-20 %) on a LocalCluster of
-   1 worker, then of 2 workers (one thread each); wall time from submission to the last
-   result, the cluster's start excluded. Needs two idle cores to reach 2x; below 1.8x, a
-   control run (1 s CPU-bound cases without FMUs) shows what the machine allowed.
+   1 worker and of 2 workers (one thread each); wall time of ``run_sweep`` (cases, results
+   tables), the cluster's start excluded. The machine's speed drifts, so this runs in
+   ``--rounds`` rounds (default 3) of one sweep each way, alternating which goes first, and
+   prints every round's speedup and their median. What the first sweep of a process imports
+   for the results tables is imported before any timing. Needs two idle cores to reach 2x;
+   below 1.8x, a control run (1 s CPU-bound cases without FMUs) shows what the machine
+   allowed.
 2. Endurance: 200 short cases (0.05 s) through one worker, first run in the worker process
    itself (``recycle_after = 0``), then in a child process recycled every 50 cases (the
    default); prints the resident memory of the process that ran the cases after case 10 and
@@ -19,6 +23,7 @@ from __future__ import annotations
 
 import argparse
 import os
+import statistics
 import sys
 import tempfile
 import time
@@ -101,19 +106,28 @@ def load_note() -> str:
     return f"load average {one:.2f} on {os.cpu_count()} cores"
 
 
-def speedup(fmu_dir: Path, tmp: Path, cases: int, stop: float) -> float:
-    """Print and return the wall-time ratio of 1 worker over 2 workers."""
-    print(f"speedup: {cases} cases (PID case 2, {stop:g} s at h = 1 ms); {load_note()}")
-    times = {}
-    for workers in (1, 2):
-        spec = make_spec(tmp, cases, stop, recycle_after=50)
-        wall, outcome = timed_sweep(spec, tmp / f"speed{workers}", workers, fmu_dir)
-        assert outcome.ok == cases, [r.get("error") for r in outcome.records.values()]
-        case_wall = sum(r["wall_s"] for r in outcome.records.values())
-        times[workers] = wall
-        print(f"  {workers} worker(s): {wall:7.2f} s wall, {case_wall / cases:5.2f} s per case")
-    ratio = times[1] / times[2]
-    print(f"  speedup 2 workers vs 1: {ratio:.2f}x (target >= 1.8x); {load_note()}")
+def speedup(fmu_dir: Path, tmp: Path, cases: int, stop: float, rounds: int) -> float:
+    """Print every round's wall-time ratio of 1 worker over 2 workers; return the median."""
+    import pyarrow.parquet  # noqa: F401 - the results tables' import, out of the first timing
+
+    print(f"speedup: {cases} cases (PID case 2, {stop:g} s at h = 1 ms), {rounds} round(s); "
+          f"{load_note()}")
+    ratios = []
+    for r in range(rounds):
+        times = {}
+        for workers in ((1, 2) if r % 2 == 0 else (2, 1)):
+            spec = make_spec(tmp, cases, stop, recycle_after=50)
+            wall, outcome = timed_sweep(spec, tmp / f"speed{r}-{workers}", workers, fmu_dir)
+            assert outcome.ok == cases, [rec.get("error") for rec in outcome.records.values()]
+            case_wall = sum(rec["wall_s"] for rec in outcome.records.values())
+            times[workers] = wall
+            print(f"  round {r + 1}, {workers} worker(s): {wall:6.2f} s wall, "
+                  f"{case_wall / cases:5.2f} s per case")
+        ratios.append(times[1] / times[2])
+        print(f"  round {r + 1}: speedup {ratios[-1]:.2f}x", flush=True)
+    ratio = statistics.median(ratios)
+    print(f"  speedup 2 workers vs 1: {ratio:.2f}x median (rounds: "
+          + ", ".join(f"{x:.2f}" for x in ratios) + f"; target >= 1.8x); {load_note()}")
     return ratio
 
 
@@ -140,10 +154,13 @@ def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--cases", type=int, default=8, help="cases of the speedup run")
     ap.add_argument("--stop", type=float, default=3.0, help="horizon of a speedup case (s)")
+    ap.add_argument("--rounds", type=int, default=3, help="rounds of the speedup run")
     ap.add_argument("--endurance-cases", type=int, default=200)
     ap.add_argument("--no-speedup", action="store_true")
     ap.add_argument("--no-endurance", action="store_true")
     args = ap.parse_args()
+    if args.rounds < 1:
+        ap.error("--rounds must be at least 1")
     from fmus.builder import build_all
 
     fmu_dir = (REPO / "build" / "fmus").resolve()
@@ -152,7 +169,7 @@ def main() -> int:
     with tempfile.TemporaryDirectory(prefix="robocosim-bench-sweep-") as t:
         tmp = Path(t)
         if not args.no_speedup:
-            ok = speedup(fmu_dir, tmp, args.cases, args.stop) >= 1.8
+            ok = speedup(fmu_dir, tmp, args.cases, args.stop, args.rounds) >= 1.8
             if not ok:
                 control(tmp, args.cases)
         if not args.no_endurance:
