@@ -12,6 +12,8 @@ The loader (``pythonfmu_shim.c``) runs this file once per process as the private
 and ``fmi2Reset`` and :func:`leave` after them. In between, ``sys.modules`` holds this FMU's own
 modules and ``sys.path`` starts with its resources; afterwards the host's modules and path are
 back. The slave objects keep working outside: their functions hold their own modules' globals.
+The swap is not atomic for other threads: a host thread that imports one of the shipped names
+while an FMU is being instantiated may get the FMU's module.
 
 An FMU's modules are imported at its first instantiation and kept here for the later ones
 (pythonfmu re-runs the slave script's imports on every instantiation): its slave script under
