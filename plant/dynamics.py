@@ -93,8 +93,19 @@ def coriolis_vector(q: Vec3, dq: Vec3, p: RobotParams) -> Vec3:
     _, l2, l3 = p.lengths
     _, m3, m4 = p.masses
     s2, s3, s23, r3, r4 = _kinematics(q, p)
+    return _coriolis_terms(
+        m3, m4, l2, l3, m4 * l2 * l3, s2, s3, s23, r3, r4, dq, p.coriolis_model == "printed"
+    )
+
+
+def _coriolis_terms(
+    m3: float, m4: float, l2: float, l3: float, m4l2l3: float,
+    s2: float, s3: float, s23: float, r3: float, r4: float, dq: Vec3, printed: bool,
+) -> Vec3:  # fmt: skip
+    """(D.3) from the shared kinematic terms; :func:`make_lumped_term` relies on its exact
+    operation order."""
     d1, d2, d3 = dq
-    l23s3 = m4 * l2 * l3 * s3
+    l23s3 = m4l2l3 * s3
     v1 = (
         -2.0 * m3 * r3 * l2 * s2 * d2 * d1
         - 2.0 * m4 * r4 * (l2 * d2 * s2 + (d2 + d3) * l3 * s23) * d1
@@ -106,7 +117,7 @@ def coriolis_vector(q: Vec3, dq: Vec3, p: RobotParams) -> Vec3:
         + m4 * (l2 * s2 + l3 * s23) * r4 * d1 * d1
     )
     v3 = m4 * r4 * l3 * s23 * d1 * d1 + l23s3 * d2 * d2
-    if p.coriolis_model == "printed":
+    if printed:
         v3 += 2.0 * l23s3 * d2 * d3
     return (v1, v2, v3)
 
@@ -177,8 +188,7 @@ def make_lumped_term(p: RobotParams):
     l3l3 = l3 * l3
     m33 = m4 * l3 * l3
     m4l2l3 = m4 * l2 * l3
-    k1 = -2.0 * m3
-    k2 = 2.0 * m4
+    coriolis = _coriolis_terms
     printed_coriolis = p.coriolis_model == "printed"
     ng0 = -p.g0
     if p.gravity_model == "printed":
@@ -202,18 +212,8 @@ def make_lumped_term(p: RobotParams):
         m11 = m2l1l1 + m3 * r3 * r3 + m4 * r4 * r4
         m22 = m3l2l2 + m4 * (l2l2_l3l3 + two_l2l3 * c3)
         m23 = m4 * (l2l3 * c3 + l3l3)
+        v1, v2, v3 = coriolis(m3, m4, l2, l3, m4l2l3, s2, s3, s23, r3, r4, dq, printed_coriolis)
         d1, d2, d3 = dq
-        l23s3 = m4l2l3 * s3
-        v1 = k1 * r3 * l2 * s2 * d2 * d1 - k2 * r4 * (l2 * d2 * s2 + (d2 + d3) * l3 * s23) * d1
-        v2 = (
-            -2.0 * l23s3 * d2 * d3
-            - l23s3 * d3 * d3
-            + l2 * s2 * r3 * m3 * d1 * d1
-            + m4 * (l2 * s2 + l3 * s23) * r4 * d1 * d1
-        )
-        v3 = m4 * r4 * l3 * s23 * d1 * d1 + l23s3 * d2 * d2
-        if printed_coriolis:
-            v3 += 2.0 * l23s3 * d2 * d3
         g2 = ng0 * (ga * c2 + gb * c23)
         g3 = gc * c23
         t1, t2, t3 = tau
