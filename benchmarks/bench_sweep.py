@@ -9,9 +9,12 @@ Run from the repository root (builds the FMUs into build/fmus if needed)::
    1 worker and of 2 workers (one thread each); wall time of ``run_sweep`` (cases, results
    tables), the cluster's start excluded. The machine's speed drifts, so this runs in
    ``--rounds`` rounds (default 3) of one sweep each way, alternating which goes first, and
-   prints every round's speedup and their median. What the first sweep of a process imports
-   for the results tables is imported before any timing. Needs two idle cores to reach 2x;
-   below 1.8x, a control run (1 s CPU-bound cases without FMUs) shows what the machine
+   prints every round's speedup and their median. An untimed one-case sweep first pays what the
+   client's first sweep of a process costs more than later ones. Each worker starts its case
+   process with the cluster (:mod:`runner.sweep_worker`), as ``robocosim sweep`` does, so the
+   cluster's start (printed too) includes those processes' imports; what a process's first
+   case costs more (its FMUs' extraction and imports) is timed. Needs two idle cores to reach
+   2x; below 1.8x, a control run (1 s CPU-bound cases without FMUs) shows what the machine
    allowed.
 2. Endurance: 200 short cases (0.05 s) through one worker, first run in the worker process
    itself (``recycle_after = 0``), then in a child process recycled every 50 cases (the
@@ -57,14 +60,17 @@ def make_spec(folder: Path, samples: int, stop: float, recycle_after: int) -> Sw
     return parse_sweep(data, folder / "bench.toml")
 
 
-def timed_sweep(spec: SweepSpec, out: Path, workers: int, fmu_dir: Path) -> tuple[float, Any]:
+def timed_sweep(
+    spec: SweepSpec, out: Path, workers: int, fmu_dir: Path
+) -> tuple[float, float, Any]:
     """Run ``spec`` on a fresh LocalCluster of ``workers`` (the one ``robocosim sweep`` starts);
-    wall time without the cluster's start."""
-    with dask_client(None, workers) as client:
+    the cluster's start time, the sweep's wall time and its outcome."""
+    t_start = time.perf_counter()
+    with dask_client(None, workers, case_children=spec.recycle_after > 0) as client:
         client.wait_for_workers(workers)
         t0 = time.perf_counter()
         outcome = run_sweep(spec, out, client=client, fmu_dir=fmu_dir, progress=False)
-        return time.perf_counter() - t0, outcome
+        return t0 - t_start, time.perf_counter() - t0, outcome
 
 
 def burn(case: Any) -> dict[str, Any]:
@@ -108,8 +114,9 @@ def load_note() -> str:
 
 def speedup(fmu_dir: Path, tmp: Path, cases: int, stop: float, rounds: int) -> float:
     """Print every round's wall-time ratio of 1 worker over 2 workers; return the median."""
-    import pyarrow.parquet  # noqa: F401 - the results tables' import, out of the first timing
-
+    # The client's first sweep imports what the checks need and writes its first Parquet file
+    # (0.1-0.25 s more than later sweeps): paid here, it would fall on round 1's first variant.
+    timed_sweep(make_spec(tmp, 1, 0.05, recycle_after=50), tmp / "warm-up", 1, fmu_dir)
     print(f"speedup: {cases} cases (PID case 2, {stop:g} s at h = 1 ms), {rounds} round(s); "
           f"{load_note()}")
     ratios = []
@@ -117,12 +124,14 @@ def speedup(fmu_dir: Path, tmp: Path, cases: int, stop: float, rounds: int) -> f
         times = {}
         for workers in ((1, 2) if r % 2 == 0 else (2, 1)):
             spec = make_spec(tmp, cases, stop, recycle_after=50)
-            wall, outcome = timed_sweep(spec, tmp / f"speed{r}-{workers}", workers, fmu_dir)
+            start, wall, outcome = timed_sweep(
+                spec, tmp / f"speed{r}-{workers}", workers, fmu_dir
+            )
             assert outcome.ok == cases, [rec.get("error") for rec in outcome.records.values()]
             case_wall = sum(rec["wall_s"] for rec in outcome.records.values())
             times[workers] = wall
             print(f"  round {r + 1}, {workers} worker(s): {wall:6.2f} s wall, "
-                  f"{case_wall / cases:5.2f} s per case")
+                  f"{case_wall / cases:5.2f} s per case (cluster start {start:.2f} s)")
         ratios.append(times[1] / times[2])
         print(f"  round {r + 1}: speedup {ratios[-1]:.2f}x", flush=True)
     ratio = statistics.median(ratios)
@@ -136,7 +145,7 @@ def endurance(fmu_dir: Path, tmp: Path, cases: int) -> None:
     print(f"endurance: {cases} cases (0.05 s each) through one worker; {load_note()}")
     for recycle in (0, 50):
         spec = make_spec(tmp, cases, 0.05, recycle_after=recycle)
-        wall, outcome = timed_sweep(spec, tmp / f"endurance{recycle}", 1, fmu_dir)
+        _, wall, outcome = timed_sweep(spec, tmp / f"endurance{recycle}", 1, fmu_dir)
         rows = list(outcome.records.values())  # completion order (a fresh output folder)
         assert outcome.ok == cases, [r.get("error") for r in rows if r["status"] != "ok"][:3]
         rss10, rss_end = rows[9]["rss_mb"], rows[-1]["rss_mb"]

@@ -6,6 +6,7 @@ Time is an integer number of nanoseconds, ``t_k = t0 + k*h``; the float time han
 
 from __future__ import annotations
 
+import functools
 import json
 import platform
 import signal
@@ -325,7 +326,7 @@ class Execution:
             "path": str(path),
             "compression": compression,
             "rows_channel": sysm.log.rows_channel,
-            "library": f"robocosim {_version('robocosim')}",
+            "library": f"robocosim {package_version('robocosim')}",
             "n_state": len(self.layout),
             "channels": channels,
             "metadata": metadata,
@@ -334,9 +335,9 @@ class Execution:
     def _run_metadata(self) -> dict[str, str]:
         s = self.system
         return {
-            "robocosim_version": _version("robocosim"),
-            "fmpy_version": _version("fmpy"),
-            "mcap_version": _version("mcap"),
+            "robocosim_version": package_version("robocosim"),
+            "fmpy_version": package_version("fmpy"),
+            "mcap_version": package_version("mcap"),
             "numpy_version": np.__version__,
             "python": sys.version.split()[0],
             "platform": platform.platform(),
@@ -507,7 +508,10 @@ class Execution:
         return out
 
 
-def _version(dist: str) -> str:
+@functools.cache
+def package_version(dist: str) -> str:
+    """The installed version of distribution ``dist`` (``"unknown"`` if it is not installed);
+    read once per process, since every run's log header names them."""
     from importlib.metadata import PackageNotFoundError, version
 
     try:

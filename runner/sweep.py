@@ -199,11 +199,11 @@ def execute_case(case: CaseSpec, runner: RunnerRef, recycle_after: int) -> dict[
     """
     t0 = time.perf_counter()
     if recycle_after:
-        from runner.sweep_host import host_for
+        from runner.sweep_host import lease_host
 
-        host = host_for(recycle_after)
-        rec = host.run(case, runner)
-        pid = host.proc.pid if host.proc is not None else None
+        with lease_host(recycle_after) as host:
+            rec = host.run(case, runner)
+            pid = host.proc.pid if host.proc is not None else None
     else:
         try:
             rec = resolve_runner(runner)(case)
@@ -518,13 +518,16 @@ LOCAL_CLUSTER_CONFIG: dict[str, Any] = {
 
 
 @contextlib.contextmanager
-def dask_client(scheduler: str | None, workers: int | None) -> Iterator[Any]:
+def dask_client(
+    scheduler: str | None, workers: int | None, *, case_children: bool = True
+) -> Iterator[Any]:
     """A Dask client on ``scheduler``, or on a LocalCluster started (and stopped) here.
 
     The LocalCluster has ``workers`` worker processes (default: the CPU count), one thread
     each, a dashboard on a free port, no memory-based pausing (a case's memory is its child's)
-    and the quiet monitoring of :data:`LOCAL_CLUSTER_CONFIG`. An existing scheduler keeps its
-    own configuration.
+    and the quiet monitoring of :data:`LOCAL_CLUSTER_CONFIG`. With ``case_children`` each
+    worker starts its case child process as it starts (:mod:`runner.sweep_worker`); without,
+    at the first case that needs one. An existing scheduler keeps its own configuration.
     """
     import dask
     from distributed import Client, LocalCluster
@@ -545,6 +548,7 @@ def dask_client(scheduler: str | None, workers: int | None) -> Iterator[Any]:
             dashboard_address=":0",  # a free port: several sweeps may run on one machine
             memory_limit=0,
             silence_logs=40,
+            preload=["runner.sweep_worker"] if case_children else [],
         )
         client = Client(cluster)
         try:
@@ -637,7 +641,7 @@ def run_sweep(
         ctx = (
             contextlib.nullcontext(client)
             if client is not None
-            else dask_client(scheduler, workers)
+            else dask_client(scheduler, workers, case_children=recycle > 0)
         )
         try:
             with ctx as cl:
@@ -703,8 +707,8 @@ def _dispatch(
     if recycle:
         from runner.sweep_host import prestart_on_worker
 
-        try:  # every worker starts its case child now, while the cases are being submitted
-            client.run(prestart_on_worker, recycle, wait=False)
+        try:  # every worker without one starts its case children now, during the submission
+            client.run(prestart_on_worker, wait=False)
         except Exception:  # an old scheduler or a worker that left: the first case starts it
             pass
     futures = {}

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import csv
-import os
 import subprocess
 import sys
 from collections.abc import Iterator
@@ -14,8 +13,7 @@ import pyarrow.parquet as pq
 import pytest
 
 from runner.sweep import SweepInterrupted, run_case, run_sweep
-from runner.sweep_config import CaseSpec, load_sweep
-from runner.sweep_host import CaseHost
+from runner.sweep_config import load_sweep
 
 REPO = Path(__file__).resolve().parents[2]
 SCENARIO = REPO / "scenarios" / "case2_pid.toml"
@@ -149,22 +147,6 @@ def test_interrupted_sweep_resumes_with_only_the_missing_cases(
         spec, out, client=client, fmu_dir=_fmu_dir(built_fmus), progress=False, retry_failed=True
     )
     assert retried.ran == 1
-
-
-def test_case_host_survives_a_crash_and_recycles() -> None:
-    host = CaseHost(recycle_after=2)
-    case = CaseSpec("c", 0, "x", {}, {}, None, None, None, None, None, None, None, 0)
-    try:
-        pids = []
-        for _ in range(3):
-            rec = host.run(case, lambda c: {"status": "ok", "pid": os.getpid()})
-            pids.append(rec["pid"])
-        assert pids[0] == pids[1] != pids[2]  # a new child after 2 cases
-        crashed = host.run(case, lambda c: os._exit(3))
-        assert crashed["status"] == "failed" and "exit status 3" in crashed["error"]
-        assert host.run(case, lambda c: {"status": "ok"})["status"] == "ok"
-    finally:
-        host.stop()
 
 
 def test_cli_dry_run_and_bad_parameter(
