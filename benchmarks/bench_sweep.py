@@ -14,8 +14,9 @@ Run from the repository root (builds the FMUs into build/fmus if needed)::
    process with the cluster (:mod:`runner.sweep_worker`), as ``robocosim sweep`` does, so the
    cluster's start (printed too) includes those processes' imports; what a process's first
    case costs more (its FMUs' extraction and imports) is timed. Needs two idle cores to reach
-   2x; below 1.8x, a control run (1 s CPU-bound cases without FMUs) shows what the machine
-   allowed.
+   2x; each variant prints the CPU steal (time the hypervisor of a virtual machine gave to
+   others) and, below 1.8x, a control run (1 s CPU-bound cases without FMUs) shows what the
+   machine allowed.
 2. Endurance: 200 short cases (0.05 s) through one worker, first run in the worker process
    itself (``recycle_after = 0``), then in a child process recycled every 50 cases (the
    default); prints the resident memory of the process that ran the cases after case 10 and
@@ -60,17 +61,37 @@ def make_spec(folder: Path, samples: int, stop: float, recycle_after: int) -> Sw
     return parse_sweep(data, folder / "bench.toml")
 
 
+def cpu_ticks() -> list[int] | None:
+    """The machine's CPU time counters (Linux ``/proc/stat``: user ... steal), or None."""
+    try:
+        with open("/proc/stat") as f:
+            return [int(v) for v in f.readline().split()[1:9]]
+    except (OSError, ValueError):
+        return None
+
+
+def steal_percent(before: list[int] | None, after: list[int] | None) -> float | None:
+    """Share of the CPU time between two :func:`cpu_ticks` that the hypervisor took (steal)."""
+    if before is None or after is None or len(before) < 8 or len(after) < 8:
+        return None
+    d = [b - a for a, b in zip(before, after, strict=True)]
+    total = sum(d)
+    return 100.0 * d[7] / total if total > 0 else None
+
+
 def timed_sweep(
     spec: SweepSpec, out: Path, workers: int, fmu_dir: Path
-) -> tuple[float, float, Any]:
+) -> tuple[float, float, Any, float | None]:
     """Run ``spec`` on a fresh LocalCluster of ``workers`` (the one ``robocosim sweep`` starts);
-    the cluster's start time, the sweep's wall time and its outcome."""
+    the cluster's start time, the sweep's wall time, its outcome and the CPU steal (%)."""
     t_start = time.perf_counter()
     with dask_client(None, workers, case_children=spec.recycle_after > 0) as client:
         client.wait_for_workers(workers)
+        ticks = cpu_ticks()
         t0 = time.perf_counter()
         outcome = run_sweep(spec, out, client=client, fmu_dir=fmu_dir, progress=False)
-        return t0 - t_start, time.perf_counter() - t0, outcome
+        wall = time.perf_counter() - t0
+        return t0 - t_start, wall, outcome, steal_percent(ticks, cpu_ticks())
 
 
 def burn(case: Any) -> dict[str, Any]:
@@ -124,14 +145,15 @@ def speedup(fmu_dir: Path, tmp: Path, cases: int, stop: float, rounds: int) -> f
         times = {}
         for workers in ((1, 2) if r % 2 == 0 else (2, 1)):
             spec = make_spec(tmp, cases, stop, recycle_after=50)
-            start, wall, outcome = timed_sweep(
+            start, wall, outcome, steal = timed_sweep(
                 spec, tmp / f"speed{r}-{workers}", workers, fmu_dir
             )
             assert outcome.ok == cases, [rec.get("error") for rec in outcome.records.values()]
             case_wall = sum(rec["wall_s"] for rec in outcome.records.values())
             times[workers] = wall
+            stolen = "" if steal is None else f", CPU steal {steal:.0f} %"
             print(f"  round {r + 1}, {workers} worker(s): {wall:6.2f} s wall, "
-                  f"{case_wall / cases:5.2f} s per case (cluster start {start:.2f} s)")
+                  f"{case_wall / cases:5.2f} s per case (cluster start {start:.2f} s{stolen})")
         ratios.append(times[1] / times[2])
         print(f"  round {r + 1}: speedup {ratios[-1]:.2f}x", flush=True)
     ratio = statistics.median(ratios)
@@ -145,7 +167,7 @@ def endurance(fmu_dir: Path, tmp: Path, cases: int) -> None:
     print(f"endurance: {cases} cases (0.05 s each) through one worker; {load_note()}")
     for recycle in (0, 50):
         spec = make_spec(tmp, cases, 0.05, recycle_after=recycle)
-        _, wall, outcome = timed_sweep(spec, tmp / f"endurance{recycle}", 1, fmu_dir)
+        _, wall, outcome, _ = timed_sweep(spec, tmp / f"endurance{recycle}", 1, fmu_dir)
         rows = list(outcome.records.values())  # completion order (a fresh output folder)
         assert outcome.ok == cases, [r.get("error") for r in rows if r["status"] != "ok"][:3]
         rss10, rss_end = rows[9]["rss_mb"], rows[-1]["rss_mb"]
