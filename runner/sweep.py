@@ -554,8 +554,19 @@ def dask_client(
         try:
             yield client
         finally:
+            with contextlib.suppress(Exception):  # a worker that is gone has nothing to say
+                client.run(_quiet_shutdown)
             client.close()
             cluster.close()
+
+
+def _quiet_shutdown() -> None:
+    """Silence a closing worker's Dask loggers: a heartbeat that races the close logs a
+    "Failed to communicate with scheduler" traceback (dask/distributed#7105) after every case
+    has finished well; errors before the close stay visible."""
+    import logging
+
+    logging.getLogger("distributed").setLevel(logging.CRITICAL)
 
 
 def run_sweep(
@@ -572,6 +583,7 @@ def run_sweep(
     progress: bool | None = None,
     recycle_after: int | None = None,
     on_result: Callable[[dict[str, Any]], None] | None = None,
+    announce: Callable[[str], None] | None = None,
 ) -> SweepOutcome:
     """Run every case of a sweep that has no result yet, on Dask, and collect the results.
 
@@ -603,6 +615,9 @@ def run_sweep(
         Cases per worker child process; default: the sweep's ``recycle_after``.
     on_result
         Called with every new record, in completion order (after it is saved).
+    announce
+        Called once the cluster is up, with a line that names the cases to run, the cluster
+        (workers, threads) and its Dask dashboard.
 
     Returns
     -------
@@ -645,6 +660,13 @@ def run_sweep(
         )
         try:
             with ctx as cl:
+                if announce is not None:
+                    line = _cluster_line(cl, len(todo), skipped, scheduler, own=client is None)
+                    if bar is not None:
+                        bar.clear()
+                    announce(line)
+                    if bar is not None:
+                        bar.refresh()
                 ran = _dispatch(cl, cases, todo, runner, recycle, store, records, bar, on_result)
         except KeyboardInterrupt:
             interrupted = True
@@ -678,6 +700,24 @@ class SweepInterrupted(KeyboardInterrupt):
     def __init__(self, outcome: SweepOutcome) -> None:
         super().__init__("sweep interrupted")
         self.outcome = outcome
+
+
+def _cluster_line(client: Any, todo: int, done: int, scheduler: str | None, own: bool) -> str:
+    """``8 cases to run (2 already done) on a LocalCluster of 2 workers, 2 threads; ...``."""
+    try:
+        workers = client.scheduler_info()["workers"].values()
+        size = f"{len(workers)} worker(s), {sum(w.get('nthreads', 0) for w in workers)} thread(s)"
+    except Exception:  # an old scheduler: the line only informs
+        size = "unknown size"
+    if scheduler:
+        where = f"the cluster at {scheduler}"
+    else:
+        where = "a LocalCluster" if own else "the given cluster"
+    try:
+        dashboard = f"; Dask dashboard {client.dashboard_link}"
+    except Exception:  # no dashboard (bokeh missing or disabled)
+        dashboard = ""
+    return f"{todo} cases to run ({done} already done) on {where} of {size}{dashboard}"
 
 
 def _progress_bar(total: int, done: int, progress: bool | None) -> Any:

@@ -95,6 +95,7 @@ def run(args: argparse.Namespace) -> int:
             retry_failed=args.retry_failed,
             progress=False if args.no_progress else None,
             recycle_after=args.recycle_after,
+            announce=lambda line: print(f"robocosim sweep: {line}", file=sys.stderr),
         )
     except SweepInterrupted as exc:
         o = exc.outcome
