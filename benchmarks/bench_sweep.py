@@ -15,8 +15,9 @@ Run from the repository root (builds the FMUs into build/fmus if needed)::
    cluster's start (printed too) includes those processes' imports; what a process's first
    case costs more (its FMUs' extraction and imports) is timed. Needs two idle cores to reach
    2x; each variant prints the CPU steal (time the hypervisor of a virtual machine gave to
-   others) and, below 1.8x, a control run (1 s CPU-bound cases without FMUs) shows what the
-   machine allowed.
+   others), and a control run on the same clusters (``--no-control`` skips it) shows what the
+   machine allowed: cases of a fixed amount of plain-Python work (the plant model's RK4 steps,
+   ~1 s alone), no FMU and no log.
 2. Endurance: 200 short cases (0.05 s) through one worker, first run in the worker process
    itself (``recycle_after = 0``), then in a child process recycled every 50 cases (the
    default); prints the resident memory of the process that ran the cases after case 10 and
@@ -26,6 +27,7 @@ Run from the repository root (builds the FMUs into build/fmus if needed)::
 from __future__ import annotations
 
 import argparse
+import functools
 import os
 import statistics
 import sys
@@ -94,18 +96,38 @@ def timed_sweep(
         return t0 - t_start, wall, outcome, steal_percent(ticks, cpu_ticks())
 
 
-def burn(case: Any) -> dict[str, Any]:
-    """A control case: one second of pure-Python CPU work, no FMU."""
-    t0 = time.process_time()
-    x = 0
-    while time.process_time() - t0 < 1.0:
-        x += 1
+def burn(case: Any, steps: int) -> dict[str, Any]:
+    """A control case: ``steps`` RK4 steps of the plant model in plain Python, no FMU.
+
+    A fixed amount of work, not of CPU time: a core that runs slower while the other one is
+    busy (shared caches, a hyperthread sibling on the host) makes it take longer, as it does
+    a co-simulation case.
+    """
+    from plant.integrator import RobotPlant
+
+    plant = RobotPlant()
+    for _ in range(steps):
+        plant.step(1e-3, (1.0, 2.0, 0.5))
     return {"status": "ok"}
 
 
+def calibrate_burn(seconds: float = 1.0) -> int:
+    """Plant steps that take about ``seconds`` here, alone."""
+    steps = 200
+    while True:
+        t0 = time.perf_counter()
+        burn(None, steps)
+        took = time.perf_counter() - t0
+        if took > 0.2:
+            return max(1, int(steps * seconds / took))
+        steps *= 2
+
+
 def control(tmp: Path, cases: int) -> float:
-    """The same dispatch with 1 s CPU-bound cases: what this machine allows right now."""
+    """The same dispatch with ~1 s cases of plain-Python plant steps (no FMU, no log): the
+    speedup this machine allows right now for such work."""
     (tmp / "control.toml").write_text("# no scenario: the control cases do not run one\n")
+    steps = calibrate_burn()
     times = {}
     for workers in (1, 2):
         data = {
@@ -116,12 +138,13 @@ def control(tmp: Path, cases: int) -> float:
         with dask_client(None, workers) as client:
             client.wait_for_workers(workers)
             t0 = time.perf_counter()
-            run_sweep(spec, tmp / f"control{workers}", client=client, runner=burn, check=False,
-                      progress=False)  # fmt: skip
+            run_sweep(spec, tmp / f"control{workers}", client=client, check=False,
+                      runner=functools.partial(burn, steps=steps), progress=False)  # fmt: skip
             times[workers] = time.perf_counter() - t0
     ratio = times[1] / times[2]
     print(
-        f"  control ({cases} x 1 s of CPU, no FMU): 1 worker {times[1]:.2f} s, 2 workers "
+        f"  control ({cases} x {steps} plant steps in Python, ~1 s each, no FMU): 1 worker "
+        f"{times[1]:.2f} s, 2 workers "
         f"{times[2]:.2f} s, speedup {ratio:.2f}x; {load_note()}"
     )
     return ratio
@@ -189,6 +212,7 @@ def main() -> int:
     ap.add_argument("--endurance-cases", type=int, default=200)
     ap.add_argument("--no-speedup", action="store_true")
     ap.add_argument("--no-endurance", action="store_true")
+    ap.add_argument("--no-control", action="store_true", help="skip the control run")
     args = ap.parse_args()
     if args.rounds < 1:
         ap.error("--rounds must be at least 1")
@@ -201,7 +225,7 @@ def main() -> int:
         tmp = Path(t)
         if not args.no_speedup:
             ok = speedup(fmu_dir, tmp, args.cases, args.stop, args.rounds) >= 1.8
-            if not ok:
+            if not args.no_control:
                 control(tmp, args.cases)
         if not args.no_endurance:
             endurance(fmu_dir, tmp, args.endurance_cases)
