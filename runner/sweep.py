@@ -703,7 +703,7 @@ class SweepInterrupted(KeyboardInterrupt):
 
 
 def _cluster_line(client: Any, todo: int, done: int, scheduler: str | None, own: bool) -> str:
-    """``8 cases to run (2 already done) on a LocalCluster of 2 workers, 2 threads; ...``."""
+    """``8 cases to run (2 already done) on a LocalCluster of 2 worker(s), 2 thread(s); ...``."""
     try:
         workers = client.scheduler_info()["workers"].values()
         size = f"{len(workers)} worker(s), {sum(w.get('nthreads', 0) for w in workers)} thread(s)"

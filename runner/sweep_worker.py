@@ -2,10 +2,11 @@
 
 A sweep worker runs every case in a child process (:mod:`runner.sweep_host`) that needs about
 0.2 s to start Python and import the master. Started at dispatch, that start delays each
-worker's first case; started with the worker, it overlaps the rest of the worker's start, its
-registration with the scheduler and the client's preparation of the sweep. The LocalCluster of
-``robocosim sweep`` loads this module in every worker; on an existing cluster, start workers
-with it::
+worker's first case. Started by this preload, the worker registers with the scheduler once its
+children have imported (or after :data:`READY_TIMEOUT`): the start becomes part of the
+cluster's, where it overlaps the other workers' starts, and a worker runs the first case of
+every sweep at once. The LocalCluster of ``robocosim sweep`` loads this module in every worker;
+on an existing cluster, start workers with it::
 
     dask worker tcp://HOST:8786 --nthreads 1 --preload runner.sweep_worker
 
