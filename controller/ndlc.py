@@ -46,8 +46,8 @@ Discretization options (:class:`controller.params.NdlcParams`; the paper-literal
   every input is held over the sample, sub-stepping the adaptation inside one sample would only
   integrate these same linear terms more finely, so it is not offered separately.
 
-Slow-sampling options (off by default; ``NdlcParams.slow_sampling()`` turns both on, which
-holds the loop at h = 1 ms with Table 2's gains; derivation and numbers in
+Slow-sampling options (off by default; ``NdlcParams.slow_sampling()`` turns all three on, which
+holds the loop at h = 1 and 2 ms with Table 2's gains; derivation and numbers in
 ``results/analysis/ndlc_1khz.md``). With Mbar = I the plant's smallest inertia (0.019 kg·m² at
 q = 0) multiplies the loop gains by up to 52: the law's fastest closed-loop pole is 3e3 /s, and
 1.2e4 /s at the start of a paper case (the cubic term of (14)), beyond a 1 kHz sample rate.
@@ -63,6 +63,14 @@ q = 0) multiplies the loop gains by up to 52: the law's fastest closed-loop pole
   applied at the next :meth:`compute` (before the torque; the state changes only in
   :meth:`advance`). Symmetric sample-rate chattering of s then adds nothing to the weights,
   instead of ``h beta k3 xi`` per sample.
+- ``relay_layer`` = T (s; default 0 = off). sgn(s) of (20)-(22) becomes ``tanh(s / w)`` with
+  ``w = T h k3 (1 + beta |xi|^2_max)``: the relay terms of (21), (22) move v_hat + delta_hat by
+  ``h k3 (1 + beta |xi|^2)`` per sample whatever |s| is, and through the plant that is an s
+  step the sampled relay keeps overshooting (a chattering of 2-6 rad/s at h = 2 ms, whose
+  cubic gain in (14) then diverges). Inside the layer the relay is a linear integral action
+  whose sampled loop is stable once T exceeds a plant-dependent time (0.039 s for the paper's
+  plant at every h from 0.1 to 2 ms). h is the last sample's length, so the paper's sgn holds
+  until the first step; since w is proportional to h, the paper's sgn is recovered as h -> 0.
 
 If the measured error leaves the open interval (e_lo, e_hi), (8) is undefined; the error is then
 clamped to just inside the violated bound (a fraction ``1e-9`` of it) so that the torque stays
@@ -103,6 +111,16 @@ class NdlcController(SampledController):
         self._lowpass_gain = -math.expm1(-1.0 / p.torque_lowpass) if p.torque_lowpass > 0 else 0.0
         self._gain_h = 0.0
         self._gain = 0.0
+        # relay_layer: per joint, the rate k3 (1 + beta |xi|^2_max) at which the relay terms of
+        # (21), (22) move v_hat + delta_hat; |xi|^2 is largest (and nearly constant) inside
+        # the grid, so the grid centre's value bounds it
+        xi2 = [0.0, 0.0, 0.0]
+        for i, row in enumerate(self.network.regressors(np.zeros((3, 3))).tolist()):
+            for v in row:  # summed in order, as the native FMU does (no pairwise sum)
+                xi2[i] += v * v
+        self._relay_rate = tuple(
+            k * (1.0 + b * x) for k, b, x in zip(p.k3, p.beta, xi2, strict=True)
+        )
         self.reset()
 
     def reset(self) -> None:
@@ -119,6 +137,10 @@ class NdlcController(SampledController):
         # adaptation_update = "interpolated": (xi, s, h) of the last sample, whose update of
         # (21), (22) over [t_k, t_k+1] waits for s(t_k+1)
         self._pending: tuple | None = None
+        # the boundary layer of sgn(s) per joint (0 = sgn); with relay_layer it follows the
+        # length of the last sample, so the paper's sgn holds until the first step is known
+        w = self.params.sgn_width
+        self._widths = (w, w, w)
         self._cache: tuple | None = None
         self._computed = False
         zero = (0.0, 0.0, 0.0)
@@ -128,7 +150,7 @@ class NdlcController(SampledController):
         }  # fmt: skip
 
     def _state_attrs(self) -> tuple[str, ...]:
-        return ("weights", "delta_hat", "tau_c_prev", "tau_out", "_pending", "_diag")
+        return ("weights", "delta_hat", "tau_c_prev", "tau_out", "_pending", "_widths", "_diag")
 
     def compute(self, q: Vec3, dq: Vec3, qd: Vec3, dqd: Vec3, ddqd: Vec3) -> Vec3:
         """Torque of (11) at t_k (N·m) from the measurements and the current state."""
@@ -145,7 +167,7 @@ class NdlcController(SampledController):
             weights, dh = self._interpolated_update(xi, self._sliding(q, dq, qd, dqd))
         v_hat = np.einsum("ij,ij->i", weights, xi).tolist()
         k0, k1, pp, k2, mbar = p.k0, p.k1, p.p, p.k2, p.mbar
-        width = p.sgn_width
+        widths = self._widths
         s = [0.0, 0.0, 0.0]
         sg = [0.0, 0.0, 0.0]
         sig = [0.0, 0.0, 0.0]
@@ -164,6 +186,7 @@ class NdlcController(SampledController):
             si = de + k0[i] * sigma  # (9)
             tau_mod = v_hat[i] + ddqd[i] - k0[i] * transform_rate(e, de, e_lo, e_hi, dqd[i])
             tau_dri = -k1[i] * si * (pp[i] + si * si)  # (14)
+            width = widths[i]
             sgn = math.tanh(si / width) if width > 0.0 else float((si > 0.0) - (si < 0.0))
             cont = tau_mod + tau_dri + dh[i]
             tau[i] = mbar[i] * (cont - k2[i] * sgn)  # (11) with (12), (14), (20)
@@ -209,7 +232,7 @@ class NdlcController(SampledController):
         """
         xi0, s0, h = self._pending
         p = self.params
-        width = p.sgn_width
+        widths = self._widths
         w = self.weights
         dh0 = self.delta_hat
         xb = 0.5 * (xi0 + xi1)
@@ -220,6 +243,7 @@ class NdlcController(SampledController):
         for i in range(3):
             u, v = s0[i], s1[i]
             sb = 0.5 * (u + v)
+            width = widths[i]
             if width > 0.0:
                 mg = math.tanh(sb / width)
             elif u != v:
@@ -250,6 +274,10 @@ class NdlcController(SampledController):
         xi, s, sg, tau_c, weights, dh_now, tau_applied = self._cache
         p = self.params
         self.tau_out = tau_applied
+        if p.relay_layer > 0.0:
+            f = p.relay_layer * h
+            r = self._relay_rate
+            self._widths = (f * r[0], f * r[1], f * r[2])
         if self._interpolated:
             # commit the update of the sample that just ended; this sample's waits for s(t_k+1)
             self.weights = weights

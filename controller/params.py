@@ -141,6 +141,12 @@ class NdlcParams:
         "Discrete low-pass on the applied torque, time constant in samples (T = c h);"
         " 0 = none (paper)",
     )
+    relay_layer: float = param(
+        0.0,
+        "s",
+        "Boundary layer of sgn(s) in (20)-(22), tanh(s/w), w = relay_layer h k3 (1 + beta"
+        " |xi|^2_max) (the relay terms' change per sample times this time); 0 = paper's sgn",
+    )
 
     @classmethod
     def paper_literal(cls, **changes: object) -> NdlcParams:
@@ -152,20 +158,23 @@ class NdlcParams:
         """
         base = {
             "tau_c_filter": 0.0, "sgn_width": 0.0, "leakage": "explicit",
-            "adaptation_update": "held", "torque_lowpass": 0.0,
+            "adaptation_update": "held", "torque_lowpass": 0.0, "relay_layer": 0.0,
         }  # fmt: skip
         return cls(**{**base, **changes})  # type: ignore[arg-type]
 
     @classmethod
     def slow_sampling(cls, **changes: object) -> NdlcParams:
-        """The shipped defaults plus the two options that hold the loop at h = 1 ms.
+        """The shipped defaults plus the three options that hold the loop at h = 1 and 2 ms.
 
-        ``adaptation_update = "interpolated"`` and ``torque_lowpass = 3`` (samples); Table 2's
-        gains and the 5 ms tau_c filter unchanged. Derived in ``results/analysis/ndlc_1khz.md``
-        (the smallest low-pass for which the sampled loop, linearized at the start of case 1,
-        is stable at 1 ms). ``changes`` override fields as in :func:`dataclasses.replace`.
+        ``adaptation_update = "interpolated"``, ``torque_lowpass = 3`` (samples) and
+        ``relay_layer = 0.1`` (s); Table 2's gains and the 5 ms tau_c filter unchanged. Derived
+        in ``results/analysis/ndlc_1khz.md``: the low-pass is the smallest for which the sampled
+        loop, linearized at the start of case 1, is stable at 1 ms; the relay layer is 2.5
+        times the smallest for which the sampled loop inside the layer is stable (0.039 s at
+        every h from 0.1 to 2 ms). ``changes`` override fields as in
+        :func:`dataclasses.replace`.
         """
-        base = {"adaptation_update": "interpolated", "torque_lowpass": 3.0}
+        base = {"adaptation_update": "interpolated", "torque_lowpass": 3.0, "relay_layer": 0.1}
         return cls(**{**base, **changes})  # type: ignore[arg-type]
 
     def __post_init__(self) -> None:
@@ -179,8 +188,13 @@ class NdlcParams:
                 f"NdlcParams.adaptation_update={self.adaptation_update!r}: one of"
                 f" {ADAPTATION_UPDATES}"
             )
-        if self.torque_lowpass < 0.0:
-            raise ValueError("NdlcParams: torque_lowpass must be >= 0")
+        if self.torque_lowpass < 0.0 or self.relay_layer < 0.0:
+            raise ValueError("NdlcParams: torque_lowpass and relay_layer must be >= 0")
+        if self.relay_layer > 0.0 and self.sgn_width > 0.0:
+            raise ValueError(
+                "NdlcParams: sgn_width and relay_layer both set a boundary layer of sgn(s);"
+                " set one of them to 0"
+            )
         if any(v < 1.0 for v in self.p):
             raise ValueError(f"NdlcParams.p={self.p!r}: (14) needs p_i >= 1")
         if any(lo >= 0.0 or hi <= 0.0 for lo, hi in zip(self.q_min, self.q_max, strict=True)):

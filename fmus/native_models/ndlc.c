@@ -1,7 +1,7 @@
 /*
  * NdlcController: the paper's constrained neural-disturbance learning controller, eqs
  * (5)-(22) (controller/ndlc.py, with every discretization option of NdlcParams: tau_c_filter,
- * sgn_width, leakage, adaptation_update, torque_lowpass). tau and the diagnostics are direct
+ * sgn_width, leakage, adaptation_update, torque_lowpass, relay_layer). tau and the diagnostics are direct
  * feedthrough of the inputs; doStep advances the weights (22), delta_hat (21), the network's
  * tau_c input and the torque low-pass with the values of the compute at t_k. With
  * adaptation_update = "interpolated" the update of (21), (22) over a sample needs s at its
@@ -36,8 +36,9 @@ static double transform_rate(double e, double de, double e_lo, double e_hi, doub
 static void interpolated_update(rcs_ndlc* c, const rcs_ndlc_arrays* a, const double s1[3])
 {
     const size_t nodes = c->net.nodes;
-    const double h = c->h_prev, width = c->sgn_width;
+    const double h = c->h_prev;
     for (int i = 0; i < 3; ++i) {
+        const double width = c->width[i];
         double u = c->s_prev[i], v = s1[i];
         double sb = 0.5 * (u + v);
         double mg;
@@ -105,8 +106,8 @@ void rcs_ndlc_compute(rcs_ndlc* c, const rcs_ndlc_arrays* a, const double q[3],
     }
     for (int i = 0; i < 3; ++i)
         c->v_hat[i] = rcs_dot(weights + (size_t)i * nodes, a->xi + (size_t)i * nodes, nodes);
-    const double width = c->sgn_width;
     for (int i = 0; i < 3; ++i) {
+        const double width = c->width[i];
         double si = c->s[i];
         double tau_mod = c->v_hat[i] + ddqd[i]
                          - c->k0[i] * transform_rate(e[i], de[i], e_lo[i], e_hi[i], dqd[i]);
@@ -159,6 +160,8 @@ void rcs_ndlc_advance(rcs_ndlc* c, const rcs_ndlc_arrays* arr, double h)
 {
     const size_t nodes = c->net.nodes;
     for (int i = 0; i < 3; ++i) c->tau_out[i] = c->tau_applied[i];
+    if (c->relay_layer > 0.0)
+        for (int i = 0; i < 3; ++i) c->width[i] = c->relay_layer * h * c->relay_rate[i];
     if (c->interpolated) {
         /* commit the update of the sample that just ended; this one's waits for s(t_k+1) */
         if (c->updated) {
@@ -221,6 +224,16 @@ static int build(rcs_instance* inst)
                 "(samples; 0 = off)", r[VR_torque_lowpass]);
         return -1;
     }
+    if (r[VR_relay_layer] < 0.0) {
+        rcs_log(inst, fmi2Error, "invalid parameters: relay_layer=%.17g: must be >= 0 "
+                "(s; 0 = off)", r[VR_relay_layer]);
+        return -1;
+    }
+    if (r[VR_relay_layer] > 0.0 && r[VR_sgn_width] > 0.0) {
+        rcs_log(inst, fmi2Error, "invalid parameters: sgn_width and relay_layer both set a "
+                "boundary layer of sgn(s); set one of them to 0");
+        return -1;
+    }
     for (int i = 0; i < 3; ++i) {
         if (r[VR_p + i] < 1.0) {
             rcs_log(inst, fmi2Error, "invalid parameters: p[%d]=%.17g: (14) needs p_i >= 1",
@@ -270,6 +283,8 @@ static int build(rcs_instance* inst)
     }
     c->tau_c_filter = r[VR_tau_c_filter];
     c->sgn_width = r[VR_sgn_width];
+    c->relay_layer = r[VR_relay_layer];
+    for (int i = 0; i < 3; ++i) c->width[i] = c->sgn_width;
     c->implicit_leakage = inst->iv[VR_leakage] == CHOICE_leakage_implicit;
     c->interpolated = interpolated;
     double lowpass = r[VR_torque_lowpass];
@@ -277,6 +292,13 @@ static int build(rcs_instance* inst)
     rcs_ndlc_arrays a;
     arrays(inst, &a);
     memcpy(a.centres, scratch, 3 * (size_t)n * sizeof(double));
+    /* |xi|^2 at the grid centre (controller/ndlc.py: the largest inside the grid), summed in
+     * order as there; a.xi is scratch until the first compute */
+    const double x0[3] = {0.0, 0.0, 0.0};
+    rcs_rbf_regressors(&c->net, a.centres, x0, a.g, a.xi);
+    double xi2 = 0.0;
+    for (size_t j = 0; j < net.nodes; ++j) xi2 += a.xi[j] * a.xi[j];
+    for (int i = 0; i < 3; ++i) c->relay_rate[i] = c->k3[i] * (1.0 + c->beta[i] * xi2);
     return 0;
 }
 

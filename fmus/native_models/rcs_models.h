@@ -94,6 +94,9 @@ typedef struct {
     double mbar[3], k0[3], k1[3], p[3], k2[3], k3[3], eta1[3], eta2[3], eps[3], beta[3],
         alpha[3], q_min[3], q_max[3];
     double tau_c_filter, sgn_width;
+    /* relay_layer > 0: the boundary layer of sgn(s) follows the last sample's length h,
+     * width = relay_layer h relay_rate; relay_rate = k3 (1 + beta |xi|^2_max) */
+    double relay_layer, relay_rate[3];
     int implicit_leakage;
     int interpolated;    /* adaptation_update = "interpolated" */
     double lowpass_gain; /* torque_lowpass c > 0: 1 - exp(-1/c); 0: off */
@@ -102,6 +105,7 @@ typedef struct {
     /* state */
     double delta_hat[3], tau_c_prev[3];
     double gain_h, gain;
+    double width[3]; /* the boundary layer of sgn(s) per joint; 0 = sgn */
     double tau_out[3]; /* the torque applied over the last sample (the low-pass's state) */
     /* interpolated: the last sample's s and h (its xi in xi_prev), whose update of (21),
      * (22) waits for s(t_k+1); pending is 0 before the first sample */

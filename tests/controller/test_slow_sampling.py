@@ -1,12 +1,13 @@
-"""The slow-sampling discretizations (``adaptation_update``, ``torque_lowpass``) against their
-derivation in ``results/analysis/ndlc_1khz.md``.
+"""The slow-sampling discretizations (``adaptation_update``, ``torque_lowpass``,
+``relay_layer``) against their derivation in ``results/analysis/ndlc_1khz.md``.
 
 Fast tests: one sample of the interpolated update of (21), (22) against a fine integration of
 the laws with s linear over the sample (the case where held and interpolated differ most: s
-crossing zero); the torque low-pass recursion; the defaults and presets; the spectral radius of
-the linearized sample map (plant + law, adaptation off) on the side of 1 that the analysis
-says. Slow: 90 s of both paper cases at h = 1 ms through ``runner.study.direct``:
-``python3 -m pytest -m slow tests/controller/test_slow_sampling.py``.
+crossing zero); the torque low-pass recursion; the relay layer's width against its formula;
+the defaults and presets; the spectral radius of the linearized sample map (plant + law) on the
+side of 1 that the analysis says, with the adaptation off at the start of a case and with it
+on inside the relay layer. Slow: 90 s of both paper cases at h = 1 and 2 ms through
+``runner.study.direct``: ``python3 -m pytest -m slow tests/controller/test_slow_sampling.py``.
 """
 
 from __future__ import annotations
@@ -116,17 +117,101 @@ def test_defaults_unchanged_and_presets() -> None:
     d = NdlcParams()
     assert (d.adaptation_update, d.torque_lowpass) == ("held", 0.0)
     assert LndParams().torque_lowpass == 0.0
+    assert d.relay_layer == 0.0
     slow = NdlcParams.slow_sampling()
-    assert dataclasses.replace(slow, adaptation_update="held", torque_lowpass=0.0) == d
-    assert (slow.adaptation_update, slow.torque_lowpass) == ("interpolated", 3.0)
+    assert dataclasses.replace(
+        slow, adaptation_update="held", torque_lowpass=0.0, relay_layer=0.0) == d
+    assert (slow.adaptation_update, slow.torque_lowpass, slow.relay_layer) == (
+        "interpolated", 3.0, 0.1)
     lit = NdlcParams.paper_literal()
-    assert (lit.adaptation_update, lit.torque_lowpass) == ("held", 0.0)
+    assert (lit.adaptation_update, lit.torque_lowpass, lit.relay_layer) == ("held", 0.0, 0.0)
+    with pytest.raises(ValueError, match="relay_layer"):
+        NdlcParams(relay_layer=-0.1)
+    with pytest.raises(ValueError, match="set one of them to 0"):
+        NdlcParams(relay_layer=0.1, sgn_width=0.01)
     with pytest.raises(ValueError):
         NdlcParams(adaptation_update="rk4")
     with pytest.raises(ValueError):
         NdlcParams(torque_lowpass=-1.0)
     with pytest.raises(ValueError):
         LndParams(torque_lowpass=-1.0)
+
+
+# ---- relay_layer: the boundary layer that follows h ---------------------------------------------
+def _grid_centre_xi2(p: NdlcParams) -> float:
+    """|xi|^2 at the centre of the grid, from the Gaussians' formula: per input, centres j
+    spacings from 0 with a width of rbf_width_factor spacings, so
+    sum_j exp(-j^2 / width_factor^2), and the three inputs multiply."""
+    half = (p.rbf_centres - 1) // 2
+    per_input = sum(math.exp(-(j / p.rbf_width_factor) ** 2) for j in range(-half, half + 1))
+    return per_input**3
+
+
+def test_relay_layer_is_tanh_of_s_over_the_width_that_follows_the_last_sample() -> None:
+    p = NdlcParams(relay_layer=0.1)
+    c = NdlcController(p)
+    qd = (0.0, 0.0, 0.0)
+    s_probe = (0.3, -0.05, 0.01)  # s = dq with e = 0 and a resting reference
+    first = c.compute(qd, s_probe, qd, qd, qd)
+    # before the first step the paper's sgn: the relay -mbar k2 sgn(s) in full
+    bare = NdlcController(NdlcParams())
+    assert first == bare.compute(qd, s_probe, qd, qd, qd)
+    xi2 = _grid_centre_xi2(p)
+    assert xi2 == pytest.approx(5.570, abs=1e-3)
+    for h in (1e-3, 2e-3):
+        c.advance(h)
+        c.compute(qd, s_probe, qd, qd, qd)
+        sg = c._cache[2]  # the sgn(s) values the law used
+        for i in range(3):
+            w = p.relay_layer * h * p.k3[i] * (1.0 + p.beta[i] * xi2)
+            assert sg[i] == pytest.approx(math.tanh(s_probe[i] / w), rel=1e-9)
+    # the width bounds the relay terms' rate everywhere inside the grid, not only at its centre
+    rng = np.random.default_rng(7)
+    x = rng.uniform(-1.0, 1.0, (2000, 3)) * [p.rbf_q_range, p.rbf_dq_range, p.rbf_tau_range]
+    norms = [float(np.sum(c.network.regressors(np.tile(row, (3, 1)))[0] ** 2)) for row in x]
+    assert max(norms) <= xi2 * (1.0 + 1e-9) and min(norms) > 0.5 * xi2
+
+
+def _rho_in_layer(p: NdlcParams, h: float) -> float:
+    """Spectral radius of the sample map linearized inside the layer, adaptation on.
+
+    At rest on a resting reference (s = 0, weights 0) the weights enter the torque only as
+    v_hat = xi0 . W (xi0 the regressors there), so the state is x = (q, dq, applied torque,
+    v_hat, delta_hat, the pending sample's s): 18 entries.
+    """
+    xi0 = NdlcController(p).network.regressors(np.zeros((3, 3)))
+    n2 = np.sum(xi0 * xi0, axis=1)
+
+    def step(x: np.ndarray) -> np.ndarray:
+        c = NdlcController(p)
+        c.compute(ZERO, ZERO, ZERO, ZERO, ZERO)
+        c.advance(h)  # the layer follows h from here; the state is set below
+        c.tau_out = tuple(x[6:9])
+        c.weights = (x[9:12] / n2)[:, None] * xi0
+        c.delta_hat = tuple(x[12:15])
+        c._pending = (xi0.copy(), list(x[15:18]), h)
+        plant = RobotPlant()
+        plant.set_state(tuple(x[:6]))
+        tau = c.compute(plant.q, plant.dq, ZERO, ZERO, ZERO)
+        c.advance(h)
+        plant.step(h, tau)
+        v = np.einsum("ij,ij->i", c.weights, xi0)
+        return np.array([*plant.get_state(), *c.tau_out, *v, *c.delta_hat, *c._pending[1]])
+
+    jac = np.empty((18, 18))
+    for j in range(18):
+        d = np.zeros(18)
+        d[j] = 1e-7
+        jac[:, j] = (step(d) - step(-d)) / 2e-7
+    return float(np.max(np.abs(np.linalg.eigvals(jac))))
+
+
+def test_sampled_loop_inside_the_layer_stable_where_the_analysis_says() -> None:
+    """ndlc_1khz.md §4.5: the layer holds the relay loop from 0.039 s at every h; below it
+    the loop inside the layer is unstable (the sample-rate chattering of the sgn remains)."""
+    for h in (1e-3, 2e-3):
+        assert _rho_in_layer(NdlcParams.slow_sampling(), h) < 1.0
+        assert _rho_in_layer(NdlcParams.slow_sampling(relay_layer=0.02), h) > 1.0
 
 
 # ---- the linearized sample map (results/analysis/ndlc_1khz_loopgain.py, written again) ----
@@ -196,13 +281,17 @@ def _rms80(res) -> np.ndarray:
 @pytest.mark.slow
 @pytest.mark.parametrize("case", [1, 2])
 @pytest.mark.parametrize("name", ["ndlc", "lnd"])
-def test_90_s_at_1_ms_bounded_and_10x_better_than_pid(case: int, name: str) -> None:
+@pytest.mark.parametrize("h", [1e-3, 2e-3])
+def test_90_s_bounded_at_1_and_2_ms_and_10x_better_than_pid_at_1_ms(
+    case: int, name: str, h: float
+) -> None:
     ctl = (NdlcController(NdlcParams.slow_sampling()) if name == "ndlc"
            else LndController(LndParams(torque_lowpass=2.0)))  # fmt: skip
-    res = _run(ctl, case)
+    res = _run(ctl, case, h)
     assert not res.diverged, res.stop_reason
     assert np.max(np.abs(res.q)) < math.pi / 2  # the joint limits of (2)
     assert np.max(np.abs(res.tau[res.t >= 1.0])) < 1e3  # the 0.1 ms runs: < 774 N·m after 1 s
-    pid = _run(PidController(), case)
-    assert not pid.diverged
-    assert np.all(_rms80(res) * 10.0 < _rms80(pid)), (_rms80(res), _rms80(pid))
+    if h == 1e-3:
+        pid = _run(PidController(), case, h)
+        assert not pid.diverged
+        assert np.all(_rms80(res) * 10.0 < _rms80(pid)), (_rms80(res), _rms80(pid))

@@ -88,7 +88,8 @@ def test_model_description_is_the_python_fmus_with_native_capabilities(
 #: state (the torque low-pass, the interpolated update's pending sample) must be in the blob
 STATE_CASES: list[tuple[str, dict[str, object]]] = [
     *((name, {"q0[2]": 0.1} if name == "Robot3Dof" else {}) for name in NAMES),
-    ("NdlcController", {"adaptation_update": "interpolated", "torque_lowpass": 3.0}),
+    ("NdlcController", {"adaptation_update": "interpolated", "torque_lowpass": 3.0,
+                        "relay_layer": 0.1}),
     ("NdlcController", {"adaptation_update": "interpolated", "leakage": "implicit",
                         "sgn_width": 0.02}),
     ("LndController", {"torque_lowpass": 2.0}),
@@ -354,7 +355,8 @@ def _with_start_values(sources: Path, name: str, starts: dict[str, object], out:
 #: (model, start values): every model, and the slow-sampling options' code paths
 SANITIZER_CASES: list[tuple[str, dict[str, object]]] = [
     *((name, {}) for name in NAMES),
-    ("NdlcController", {"adaptation_update": "interpolated", "torque_lowpass": 3.0}),
+    ("NdlcController", {"adaptation_update": "interpolated", "torque_lowpass": 3.0,
+                        "relay_layer": 0.1}),
     ("NdlcController", {"adaptation_update": "interpolated", "leakage": "implicit"}),
     ("LndController", {"torque_lowpass": 2.0}),
 ]
