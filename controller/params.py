@@ -33,6 +33,30 @@ def _check_finite(obj: object) -> None:
             raise ValueError(f"{type(obj).__name__}.{f.name}={value!r}: expected 3 values")
 
 
+def changed_fields(preset: object, base: object | None = None) -> dict[str, object]:
+    """The fields in which ``preset`` differs from ``base``, as FMU parameter values.
+
+    Parameters
+    ----------
+    preset
+        A parameter dataclass instance (e.g. ``NdlcParams.slow_sampling()``).
+    base
+        What it is compared with; default: its class's defaults (the FMU's start values).
+
+    Returns
+    -------
+    dict
+        ``{field: value}`` in field order; a 3-tuple becomes a list (one FMU vector parameter).
+    """
+    ref = type(preset)() if base is None else base
+    out: dict[str, object] = {}
+    for f in dataclasses.fields(preset):  # type: ignore[arg-type]
+        value = getattr(preset, f.name)
+        if value != getattr(ref, f.name):
+            out[f.name] = list(value) if isinstance(value, tuple) else value
+    return out
+
+
 @dataclass(frozen=True)
 class PidParams:
     """PID of Table 2: ``tau = -(Kp e + Ki int(e) dt + Kd de/dt)``, e = q - q_d."""
@@ -75,6 +99,17 @@ class LndParams:
         "Discrete low-pass on the applied torque, time constant in samples (T = c h);"
         " 0 = none (paper)",
     )
+
+    @classmethod
+    def slow_sampling(cls, **changes: object) -> LndParams:
+        """Table 2's gains with the torque low-pass that holds the loop at h = 1 ms.
+
+        ``torque_lowpass = 2`` (samples), the counterpart of :meth:`NdlcParams.slow_sampling`
+        (derived in ``results/analysis/ndlc_1khz.md``). ``changes`` override fields as in
+        :func:`dataclasses.replace`.
+        """
+        base = {"torque_lowpass": 2.0}
+        return cls(**{**base, **changes})  # type: ignore[arg-type]
 
     def __post_init__(self) -> None:
         _check_finite(self)

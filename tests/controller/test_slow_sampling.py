@@ -19,7 +19,7 @@ import numpy as np
 import pytest
 
 from controller import LndController, NdlcController, NdlcParams, PidController
-from controller.params import LndParams
+from controller.params import LndParams, changed_fields
 from controller.signals import paper_disturbance, paper_reference
 from plant.integrator import RobotPlant
 
@@ -271,6 +271,18 @@ def _run(controller, case: int, h: float = 1e-3):
         controller, RobotPlant(), paper_reference(case), paper_disturbance(case), h=h,
         stop_time=90.0, max_speed=100.0,
     )  # fmt: skip
+
+
+def test_lnd_preset_and_changed_fields() -> None:
+    lnd = LndParams.slow_sampling()
+    assert dataclasses.replace(lnd, torque_lowpass=0.0) == LndParams()
+    assert changed_fields(lnd) == {"torque_lowpass": 2.0}
+    assert changed_fields(NdlcParams.slow_sampling()) == {
+        "adaptation_update": "interpolated", "torque_lowpass": 3.0}
+    assert changed_fields(NdlcParams()) == {}
+    # against another base, and a vector field as one list (an FMU vector parameter)
+    assert changed_fields(NdlcParams(k0=(1.0, 2.0, 3.0)), NdlcParams.slow_sampling()) == {
+        "k0": [1.0, 2.0, 3.0], "adaptation_update": "held", "torque_lowpass": 0.0}
 
 
 def _rms80(res) -> np.ndarray:
