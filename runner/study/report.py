@@ -7,14 +7,13 @@ scenarios, the FMUs and the step sizes, so a fresh clone reproduces them exactly
 
 from __future__ import annotations
 
-import math
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from runner.study.ct_reference import CtReference
 from runner.study.figures import (
-    COLORS,
     RunData,
     plot_errors,
     plot_estimates,
@@ -22,25 +21,21 @@ from runner.study.figures import (
     plot_references,
     plot_torques,
 )
+from runner.study.markdown import fmt_number as _f
+from runner.study.markdown import md_cell
 from runner.study.metrics import TrackingMetrics, tracking_metrics
 from runner.study.paper import CASES, CONTROLLER_LABELS, CONTROLLERS, TABLE3
+from runner.study.stability_figure import plot_stability
+from runner.study.stability_report import (
+    precision_md,
+    settings_in_order,
+    stability_md,
+    stability_summary,
+)
+from runner.study.stability_rows import stability_rows
 from runner.study.tables import table3_markdown, table3_records, write_table3_csv
 
-DEFAULT_STABILITY_STEPS = (1e-4, 2e-4, 3e-4, 5e-4, 1e-3, 2e-3)
 LIMIT_DEG = 90.0
-
-
-def md_cell(text: str, limit: int = 160) -> str:
-    """``text`` as one Markdown table cell: ``|`` escaped, one line, cut at a word boundary."""
-    one = " ".join(str(text).split())
-    if len(one) > limit:
-        cut = one[:limit].rsplit(" ", 1)[0].rstrip(",;:")
-        one = cut + " …"
-    return one.replace("|", "\\|")
-
-
-def _f(x: float, nd: int = 3) -> str:
-    return "—" if x is None or not math.isfinite(x) else f"{x:.{nd}g}"
 
 
 def _max_abs_deg(d: RunData) -> np.ndarray:
@@ -151,104 +146,6 @@ def _amplitude_md(outcomes, amplitudes, window, sampling: str) -> str:
     return "\n".join(lines) + "\n"
 
 
-def step_notes(outcomes) -> dict[int, tuple[str, bool]]:
-    """A note per run of the step study that did not reach its stop time, by ``id``.
-
-    Each note comes with whether that stop was expected.
-
-    A run that stopped at an ``h`` above the largest bounded step of its controller and case
-    (every larger step stopped too) is an expected result of the study; any other is flagged.
-    """
-    notes: dict[int, str] = {}
-    by_cell: dict[tuple[str, int], list] = {}
-    for o in outcomes:
-        by_cell.setdefault((o.controller, o.case), []).append(o)
-    for runs in by_cell.values():
-        bounded = [o.step for o in runs if o.status == "ok"]
-        largest = max(bounded, default=None)
-        for o in runs:
-            if o.status == "ok":
-                continue
-            if o.diverged_at is not None:
-                what = f"diverged at t = {o.diverged_at:.6g} s"
-            else:
-                what = f"{o.status} at t = {o.sim_time:.6g} s ({o.error})"
-            if largest is None:
-                why, expected = ", as at every step tried", True
-            elif o.step > largest:
-                why, expected = f", as expected for h > {largest * 1e3:g} ms", True
-            else:
-                why, expected = f"; unexpected: h = {largest * 1e3:g} ms stayed bounded", False
-            notes[id(o)] = (what + why, expected)
-    return notes
-
-
-def _stability_md(outcomes, out_dir: Path, window, sampling: str) -> str:
-    import matplotlib.pyplot as plt
-
-    notes = step_notes(outcomes)
-    lines = [
-        "# Largest stable communication step per controller\n",
-        "Each controller, both cases, at each communication step h: bounded means the run "
-        "reached its stop time with |q| <= 2 pi rad and |dq| <= 1000 rad/s throughout; a run "
-        "that left that region was stopped there. "
-        f"Errors: RMS and MA of e = q - q_d over [{window[0]:g}, {window[1]:g}] s in degrees, "
-        f"joints 1/2/3, {sampling}: the same samples and formula as Table 3 "
-        "(`table3.md`, from the logs), measured online during each run (the h of the main "
-        "runs are those runs).\n",
-        "| controller | case | h (ms) | bounded | RMS e (deg) | MA e (deg) | note |",
-        "|---|---|---|---|---|---|---|",
-    ]
-    largest: dict[tuple[str, int], float] = {}
-    fig, axes = plt.subplots(1, 2, figsize=(11, 4.2), sharey=True)
-    for o in outcomes:
-        bounded = o.status == "ok"
-        rms = ma = "—"
-        if bounded and o.online is not None:
-            rms = "/".join(_f(v) for v in o.online[1])
-            ma = "/".join(_f(v) for v in o.online[0])
-        note = md_cell(notes.get(id(o), ("", True))[0])
-        lines.append(f"| {o.controller.upper()} | {o.case} | {o.step * 1e3:g} | "
-                     f"{'yes' if bounded else 'no'} | {rms} | {ma} | {note} |")  # fmt: skip
-        key = (o.controller, o.case)
-        if bounded:
-            largest[key] = max(largest.get(key, 0.0), o.step)
-    lines += ["", "| controller | case 1: largest bounded h (ms) | case 2 |", "|---|---|---|"]
-    for k in CONTROLLERS:
-        cells = [_f(largest[(k, c)] * 1e3) if (k, c) in largest else "none" for c in CASES]
-        lines.append(f"| {k.upper()} | {cells[0]} | {cells[1]} |")
-    markers = {"pid": "o", "lnd": "s", "ndlc": "^"}
-    for ax, case in zip(axes, CASES, strict=True):
-        for row, k in enumerate(CONTROLLERS):
-            runs = [o for o in outcomes if o.controller == k and o.case == case]
-            pts = sorted((o.step, max(o.online[1])) for o in runs
-                         if o.status == "ok" and o.online)  # fmt: skip
-            if pts:
-                ax.loglog([p[0] * 1e3 for p in pts], [p[1] for p in pts], marker=markers[k],
-                          color=COLORS[k], label=k.upper())  # fmt: skip
-            gone = sorted(o.step for o in runs if o.status != "ok")
-            if gone:
-                # unbounded runs have no error: marked along the top edge, one row per
-                # controller, in the curve's colour
-                ax.scatter([h * 1e3 for h in gone], [0.97 - 0.05 * row] * len(gone),
-                           marker="x", s=60,
-                           color=COLORS[k], clip_on=False,
-                           transform=ax.get_xaxis_transform(), zorder=3)  # fmt: skip
-        ax.set_xscale("log")
-        ax.set(xlabel="communication step h (ms)", title=f"case {case}")
-        ax.grid(alpha=0.3, which="both")
-    axes[0].set_ylabel("worst-joint RMS error (deg)")
-    handles, labels = axes[0].get_legend_handles_labels()
-    handles.append(plt.Line2D([], [], color="k", marker="x", linestyle="none"))
-    labels.append("diverged or failed (along the top)")
-    fig.legend(handles, labels, loc="center right", frameon=False)
-    fig.tight_layout(rect=(0, 0, 0.8, 1))
-    fig.savefig(out_dir / "stability.png", dpi=110)
-    plt.close(fig)
-    lines.append("\n![errors versus step](stability.png)\n")
-    return "\n".join(lines) + "\n"
-
-
 def timing_md(outcomes, main_wall: float, workers: int, machine: str) -> str:
     """Wall time and real-time factor of the main runs (machine-dependent)."""
     timing = [
@@ -279,11 +176,15 @@ def write_all(
     log_dir: Path,
     log_rate: str = "",
     fmus: str = "the Python (pythonfmu) FMUs of `robocosim build`",
+    ct_reference: dict[tuple[str, int], CtReference] | None = None,
+    ct_note: str | None = None,
 ) -> dict[str, Any]:
     """Write every results file (not ``timing.md``: see :func:`timing_md`); return a summary.
 
     ``log_rate`` says how the main runs were logged (``"1 kHz: every 10th step of h =
     0.1 ms"``); the online measurements of the other studies sample the same grid.
+    ``ct_reference`` is the step study's continuous-time reference per ``(controller, case)``
+    (:mod:`runner.study.ct_reference`), ``ct_note`` why there is none.
     """
     records = table3_records(metrics)
     write_table3_csv(records, out_dir / "table3.csv")
@@ -310,9 +211,22 @@ def write_all(
 
     (out_dir / "amplitude.md").write_text(
         _amplitude_md(amplitude_outcomes, amplitudes, window, sampling))
+    refs = ct_reference or {}
+    precision: list[str] = []
     if stability_outcomes is not None:
+        rows = stability_rows()
+        figure = out_dir / "stability.png"
+        notes = plot_stability(stability_outcomes, settings_in_order(stability_outcomes, rows),
+                               {r.label: r for r in rows}, refs, window, figure)  # fmt: skip
+        notes = ([ct_note] if ct_note else []) + notes
         (out_dir / "stability.md").write_text(
-            _stability_md(stability_outcomes, out_dir, window, sampling))
+            stability_md(stability_outcomes, figure, window, sampling, refs, notes, rows))
+        precision = [
+            "## Which sampling rate for which precision (from `--stability`)\n",
+            "From the communication-step study of [`stability.md`](stability.md)"
+            + (f" ({ct_note})" if ct_note else "") + ".\n",
+            precision_md(stability_outcomes, refs, window, rows),
+        ]
 
     t_end = max((o.sim_time for o in outcomes), default=0.0)
     steps = ", ".join(sorted({f"{o.controller.upper()} {o.step * 1e3:g} ms" for o in outcomes}))
@@ -340,6 +254,7 @@ def write_all(
         "## The paper's claims\n",
         *_claims(data, metrics, t_end),
         "",
+        *precision,
     ]
     if failed:
         report += ["## Failed runs\n", *[f"- {o.scenario}: {o.error}" for o in failed], ""]
@@ -362,13 +277,14 @@ def write_all(
         "- `table3.md`, `table3.csv`: Table 3 side by side, cell by cell, ratio ours/paper.",
         "- Figures: " + ", ".join(f"`{p.name}`" for p in figs) + ".",
         "- `amplitude.md`: PID versus the reference amplitude.",
-        "- `stability.md`: largest stable step per controller (with `--stability`).",
+        "- `stability.md`, `stability.png`: largest bounded step and precision per controller "
+        "setting (with `--stability`).",
         "- `timing.md`: wall time and real-time factor of each run, as recorded on one machine "
         "(`robocosim reproduce --record-timing`; otherwise written next to the logs).",
         "",
     ]
     (out_dir / "REPORT.md").write_text("\n".join(report))
-    return {
+    summary: dict[str, Any] = {
         "window": list(window),
         "runs": [
             {
@@ -382,3 +298,6 @@ def write_all(
         ],
         "table3": records,
     }
+    if stability_outcomes is not None:
+        summary["stability"] = stability_summary(stability_outcomes)
+    return summary

@@ -27,6 +27,7 @@ from runner import proc
 from runner.errors import InputError, RunError
 from runner.study.metrics import PAPER_WINDOW, TrackingMetrics, tracking_metrics
 from runner.study.paper import CASES, CONTROLLERS
+from runner.study.stability_rows import StabilityRow
 
 REPO_ROOT = Path(__file__).resolve().parents[2]
 SCENARIO_DIR = REPO_ROOT / "scenarios"
@@ -54,13 +55,19 @@ class RunOutcome:
     job: int = -1  # its index among the command's runs
     diverged_at: float | None = None  # s, when the tracker stopped it as unbounded
     phase: str = "main"
+    #: the step study's row (:mod:`runner.study.stability_rows`); default: the controller
+    setting: str = ""
+
+    def __post_init__(self) -> None:
+        if not self.setting:
+            self.setting = self.controller.upper()
 
     @property
     def label(self) -> str:
-        """``case 1 NDLC h = 0.1 ms`` (and the overrides of the amplitude study)."""
+        """``case 1 NDLC slow-sampling h = 1 ms`` (and the amplitude study's A)."""
         amp = self.overrides.get("source.qd_amplitude")
         extra = f", A = {math.degrees(amp[0]):g} deg" if amp else ""
-        return f"case {self.case} {self.controller.upper()} h = {self.step * 1e3:g} ms{extra}"
+        return f"case {self.case} {self.setting} h = {self.step * 1e3:g} ms{extra}"
 
     def line(self) -> str:
         """One line saying how the run ended (for the progress display)."""
@@ -83,6 +90,47 @@ class RunOutcome:
 def scenario_path(case: int, controller: str) -> Path:
     """The scenario file of one cell of the study."""
     return SCENARIO_DIR / f"case{case}_{controller}.toml"
+
+
+def controller_instance(case: int, controller: str) -> str:
+    """The controller's instance in a scenario of the study (its ``[roles]``, e.g. ``ctrl``)."""
+    from runner.api import load_scenario
+    from runner.study.roles import derive_roles
+
+    sc = load_scenario(scenario_path(case, controller))
+    instances = sc.data.get("instances", {})
+    models = {n: Path(str(spec.get("fmu", ""))).stem for n, spec in instances.items()}
+    name = derive_roles(models, {}, sc.data.get("roles")).controller
+    if name is None:
+        raise InputError(f"{scenario_path(case, controller).name}: no controller instance "
+                         '(declare it: [roles] controller = "INSTANCE")')  # fmt: skip
+    return name
+
+
+def scenario_step(case: int, controller: str) -> float:
+    """The communication step (s) of a scenario of the study."""
+    from runner.api import load_scenario
+
+    return float(load_scenario(scenario_path(case, controller)).step)
+
+
+def stability_job(
+    row: StabilityRow,
+    case: int,
+    step: float,
+    fmu_dir: Path,
+    stop_time: float | None,
+    window: tuple[float, float],
+) -> dict[str, Any]:
+    """The :func:`run_one` keywords of one cell of the step study (no log is written).
+
+    The row's parameters go to the scenario's controller instance as overrides.
+    """
+    return {
+        "case": case, "controller": row.controller, "log_path": None, "fmu_dir": fmu_dir,
+        "stop_time": stop_time, "step": step, "track_window": window, "setting": row.label,
+        "overrides": row.overrides(controller_instance(case, row.controller)),
+    }  # fmt: skip
 
 
 def log_period(case: int, controller: str) -> float:
@@ -122,12 +170,14 @@ def run_one(
     job: int = -1,
     progress: Any = None,
     cancel: Any = None,
+    setting: str = "",
 ) -> RunOutcome:
     """Run one cell of the study (in a worker process); never raises for a failed run.
 
     ``progress`` is a queue that gets ``(job, simulated seconds)`` while the run goes
     (:class:`runner.study.progress.RunReporter`); when the event ``cancel`` is set (Ctrl-C in
-    the parent) the run ends as ``"interrupted"``, or does not start.
+    the parent) the run ends as ``"interrupted"``, or does not start. ``setting`` names the
+    step study's row (:mod:`runner.study.stability_rows`) the run belongs to.
 
     The online metrics take the communication points on the grid of the scenario's own log
     (:func:`log_period`), so that every table computes MA and RMS from the same samples as
@@ -141,7 +191,8 @@ def run_one(
     if cancel is not None and cancel.is_set():
         return RunOutcome(case=case, controller=controller, scenario=path.name, log_path=None,
                           status="interrupted", error="interrupted (Ctrl-C)", steps=0,
-                          sim_time=0.0, wall_time=0.0, step=step or math.nan, job=job)
+                          sim_time=0.0, wall_time=0.0, step=step or math.nan, job=job,
+                          setting=setting)  # fmt: skip
     done = run_tracked(
         load_scenario(path), fmu_dir=fmu_dir, overrides=overrides, stop=stop_time, step=step,
         log_file=log_path, window=track_window, sample_period=log_period(case, controller),
@@ -156,7 +207,7 @@ def run_one(
         online=tracker.metrics_deg() if tracker is not None else None,
         max_abs_q=tracker.max_abs_q if tracker is not None else math.nan,
         stop_time=(done.system.stop_ns - done.system.start_ns) / 1e9, job=job,
-        diverged_at=tracker.diverged_at if tracker is not None else None,
+        diverged_at=tracker.diverged_at if tracker is not None else None, setting=setting,
     )  # fmt: skip
 
 
@@ -172,7 +223,8 @@ def _died(job: dict[str, Any], why: str) -> RunOutcome:
                       scenario=scenario_path(job["case"], job["controller"]).name,
                       log_path=job.get("log_path"), status="failed", error=why, steps=0,
                       sim_time=0.0, wall_time=0.0, step=job.get("step") or math.nan,
-                      overrides=dict(job.get("overrides") or {}))  # fmt: skip
+                      overrides=dict(job.get("overrides") or {}),
+                      setting=job.get("setting", ""))  # fmt: skip
 
 
 def run_many(
@@ -319,7 +371,9 @@ def reproduce(
     """
     from fmus.builder import BuildError, build_all
     from runner.study import report
+    from runner.study.ct_reference import ct_reference_or_note
     from runner.study.progress import Job, StudyDisplay
+    from runner.study.stability_rows import DEFAULT_STABILITY_STEPS, stability_rows
 
     workers = jobs or os.cpu_count() or 1
     if stop_time is not None and not window[1] <= stop_time:
@@ -327,6 +381,9 @@ def reproduce(
             f"--window {window[0]:g}:{window[1]:g} ends after --stop-time {stop_time:g}; "
             "choose a window inside the horizon"
         )
+    # Read before any run, so that a reference file that lacks what the study draws stops the
+    # command now, not after the runs.
+    ct_refs, ct_note = ct_reference_or_note() if stability else ({}, None)
     out_dir.mkdir(parents=True, exist_ok=True)
     runs_dir.mkdir(parents=True, exist_ok=True)
     try:
@@ -351,16 +408,15 @@ def reproduce(
         sim = load_scenario(scenario_path(case, ctrl)).simulation
         return float(sim.get("stop", 0.0)) - float(sim.get("start", 0.0))
 
-    def scenario_step(case: int, ctrl: str) -> float:
-        from runner.api import load_scenario
-
-        return float(load_scenario(scenario_path(case, ctrl)).step)
-
     # The main runs also measure the errors online, so that the step study can take them as
-    # its entry at the scenarios' own step instead of running them again.
+    # the entries of the shipped settings at the scenarios' own step instead of running them
+    # again.
+    rows = stability_rows()
+    shipped = {r.controller: r.label for r in rows if r.shipped}
     main_jobs = [
         {"case": c, "controller": k, "log_path": runs_dir / f"case{c}_{k}.mcap",
-         "fmu_dir": fmu_dir, "stop_time": stop_time, "track_window": window}
+         "fmu_dir": fmu_dir, "stop_time": stop_time, "track_window": window,
+         "setting": shipped.get(k, k.upper())}
         for c in CASES for k in CONTROLLERS
     ]  # fmt: skip
     amp_jobs = [
@@ -369,23 +425,25 @@ def reproduce(
          "overrides": {"source.qd_amplitude": [math.radians(a)] * 3}}
         for c in CASES for a in amplitudes
     ]  # fmt: skip
-    cells: list[tuple[str, int, float]] = []
+    cells: list[tuple[str, int, float]] = []  # (setting, case, h)
     stab_jobs: list[dict[str, Any]] = []
     if stability:
-        steps = stability_steps or report.DEFAULT_STABILITY_STEPS
-        cells = [(k, c, h) for k in CONTROLLERS for c in CASES for h in steps]
-        stab_jobs = [
-            {"case": c, "controller": k, "log_path": None, "fmu_dir": fmu_dir,
-             "stop_time": stop_time, "step": h, "track_window": window}
-            for k, c, h in cells if h != scenario_step(c, k)
-        ]  # fmt: skip
+        steps = stability_steps or DEFAULT_STABILITY_STEPS
+        for row in rows:
+            for c in CASES:
+                for h in steps:
+                    cells.append((row.label, c, h))
+                    if row.shipped and h == scenario_step(c, row.controller):
+                        continue  # a main run
+                    stab_jobs.append(stability_job(row, c, h, fmu_dir, stop_time, window))
     phases = (("main", main_jobs), ("amplitude study", amp_jobs), ("step study", stab_jobs))
     listing: list[Job] = []
     for phase, group in phases:
         for kw in group:
             kw["job"] = len(listing)
+            name = kw.get("setting") or kw["controller"].upper()
             listing.append(Job(
-                label=f"case {kw['case']} {kw['controller'].upper()}", phase=phase,
+                label=f"case {kw['case']} {name}", phase=phase,
                 step=kw.get("step") or scenario_step(kw["case"], kw["controller"]),
                 horizon=horizon(kw["case"], kw["controller"]),
             ))  # fmt: skip
@@ -413,9 +471,9 @@ def reproduce(
         amp = run_many(amp_jobs, workers, on_done, cancel.set)
         stab = None
         if stability:
-            done = {(o.case, o.controller, o.step): o for o in outcomes}
+            done = {(o.setting, o.case, o.step): o for o in outcomes}
             new = iter(run_many(stab_jobs, workers, on_done, cancel.set))
-            stab = [done.get((c, k, h)) or next(new) for k, c, h in cells]
+            stab = [done.get(cell) or next(new) for cell in cells]
     finally:
         shown.close()
         if manager is not None:
@@ -440,6 +498,7 @@ def reproduce(
         log_dir=runs_dir, log_rate=_log_rate(),
         fmus=("the native (C) FMUs of `robocosim build --native`" if native
               else "the Python (pythonfmu) FMUs of `robocosim build`"),
+        ct_reference=ct_refs, ct_note=ct_note,
     )  # fmt: skip
     timing = report.timing_md(outcomes, main_wall, workers, machine)
     (runs_dir / "timing.md").write_text(timing)
@@ -461,7 +520,7 @@ def count_outcomes(runs: list[RunOutcome], stab: list[RunOutcome] | None) -> dic
     In the step study a run that stops at an ``h`` above the largest bounded one counts as
     ``unbounded (as expected for larger h)``, a result, not a failure.
     """
-    from runner.study.report import step_notes
+    from runner.study.stability_report import step_notes
 
     notes = step_notes(stab or [])
     counts: dict[str, dict[str, int]] = {}

@@ -8,11 +8,10 @@ table. The report writer escapes cell content (``md_cell``) and cuts long notes 
 import re
 import subprocess
 from pathlib import Path
-from types import SimpleNamespace
 
 import pytest
 
-from runner.study.report import md_cell, step_notes
+from runner.study.markdown import md_cell
 
 ROOT = Path(__file__).resolve().parents[3]
 
@@ -75,16 +74,3 @@ def test_md_cell_escapes_pipes_joins_lines_and_cuts_at_a_word():
     assert out.endswith(" …") and len(out) <= 82
     assert long.startswith(out[:-2]) and long[len(out) - 2] == " "  # cut before a space
 
-
-def _o(step, status, diverged_at=None):
-    return SimpleNamespace(controller="lnd", case=1, step=step, status=status,
-                           diverged_at=diverged_at, sim_time=0.01, error="boom")  # fmt: skip
-
-
-def test_step_notes_expected_above_the_largest_bounded_step_only():
-    runs = [_o(1e-4, "ok"), _o(5e-4, "ok"), _o(1e-3, "failed", 0.012), _o(3e-4, "failed", 0.5)]
-    notes = step_notes(runs)
-    assert notes[id(runs[2])] == ("diverged at t = 0.012 s, as expected for h > 0.5 ms", True)
-    text, expected = notes[id(runs[3])]
-    assert not expected and "unexpected: h = 0.5 ms stayed bounded" in text
-    assert id(runs[0]) not in notes
