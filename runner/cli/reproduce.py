@@ -7,6 +7,7 @@ from pathlib import Path
 
 from runner.cli.metrics import parse_window
 from runner.errors import InputError
+from runner.study.stability_rows import DEFAULT_STABILITY_STEPS
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -33,7 +34,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--steps",
         default=None,
-        help="comma-separated steps (s) for --stability (default 1e-4..2e-3)",
+        help="comma-separated steps (s) for --stability (default "
+        + ",".join(f"{h:g}" for h in DEFAULT_STABILITY_STEPS) + ")",
     )
     p.add_argument(
         "--record-timing",
