@@ -223,8 +223,8 @@ def write_all(
             stability_md(stability_outcomes, figure, window, sampling, refs, notes, rows))
         precision = [
             "## Which sampling rate for which precision (from `--stability`)\n",
-            "From the communication-step study of [`stability.md`](stability.md)"
-            + (f" ({ct_note})" if ct_note else "") + ".\n",
+            "From the communication-step study of [`stability.md`](stability.md)."
+            + (f" {ct_note}" if ct_note else "") + "\n",
             precision_md(stability_outcomes, refs, window, rows),
         ]
 

@@ -161,8 +161,10 @@ def precision_md(
         f"Worst joint's RMS of e = q - q_d over {span}, both cases, per setting and "
         "communication step h; *vs PID*: PID's RMS over the setting's at the same h, the "
         "smallest over joints and cases (how many times better than PID on its least improved "
-        "joint). The last line of a setting is its continuous-time reference (nothing "
-        f"sampled, `{CT_REFERENCE_NAME}`), over that run's own window.\n",
+        "joint)."
+        + (" The last line of a setting is its continuous-time reference (nothing sampled, "
+           f"`{CT_REFERENCE_NAME}`), over that run's own window." if refs else "")
+        + "\n",
         f"| setting | h (ms) | worst RMS e, {span}, both cases (deg) | case, joint | vs PID |",
         "|---|---|---|---|---|",
     ]
@@ -271,15 +273,15 @@ def stability_md(
     lines += ["", "## Which sampling rate for which precision\n",
               precision_md(outcomes, refs, window, rows)]  # fmt: skip
     lines.append(f"![errors versus step]({figure.name})\n")
-    lines.append(
-        f"Worst-joint RMS error over [{window[0]:g}, {window[1]:g}] s versus h, one curve per "
-        "setting (option settings dashed, in their controller's colour); runs that did not "
-        "stay bounded are marked along the top, one line of markers per setting. Dotted "
-        "horizontal lines: the continuous-time reference of each controller, worst joint, "
-        "over that run's own window (given in the legend), not over "
-        f"[{window[0]:g}, {window[1]:g}] s."
-        + "".join(f" {n}" for n in figure_notes) + "\n"
-    )
+    span = f"[{window[0]:g}, {window[1]:g}] s"
+    caption = (f"Worst-joint RMS error over {span} versus h, one curve per setting (option "
+               "settings dashed, in their controller's colour); runs that did not stay bounded "
+               "are marked along the top, one line of markers per setting.")  # fmt: skip
+    if refs:
+        caption += (" Dotted horizontal lines: the continuous-time reference of each "
+                    "controller, worst joint, over that run's own window (given in the "
+                    f"legend), not over {span}.")  # fmt: skip
+    lines.append(caption + "".join(f" {n}" for n in figure_notes) + "\n")
     return "\n".join(lines)
 
 
