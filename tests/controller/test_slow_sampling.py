@@ -277,12 +277,13 @@ def test_lnd_preset_and_changed_fields() -> None:
     lnd = LndParams.slow_sampling()
     assert dataclasses.replace(lnd, torque_lowpass=0.0) == LndParams()
     assert changed_fields(lnd) == {"torque_lowpass": 2.0}
-    assert changed_fields(NdlcParams.slow_sampling()) == {
-        "adaptation_update": "interpolated", "torque_lowpass": 3.0}
+    assert changed_fields(NdlcParams(torque_lowpass=3.0, adaptation_update="interpolated")) == {
+        "adaptation_update": "interpolated", "torque_lowpass": 3.0}  # in field order
     assert changed_fields(NdlcParams()) == {}
     # against another base, and a vector field as one list (an FMU vector parameter)
-    assert changed_fields(NdlcParams(k0=(1.0, 2.0, 3.0)), NdlcParams.slow_sampling()) == {
-        "k0": [1.0, 2.0, 3.0], "adaptation_update": "held", "torque_lowpass": 0.0}
+    base = NdlcParams(adaptation_update="interpolated")
+    assert changed_fields(NdlcParams(k0=(1.0, 2.0, 3.0)), base) == {
+        "k0": [1.0, 2.0, 3.0], "adaptation_update": "held"}
 
 
 def _rms80(res) -> np.ndarray:

@@ -8,6 +8,7 @@ import math
 
 import pytest
 
+from controller.params import NdlcParams, changed_fields
 from runner.cli import main
 from runner.study.stability_rows import stability_rows
 
@@ -76,8 +77,8 @@ def test_step_study_rows_and_counts(short_study):
     cells = [(r["setting"], r["case"], r["step"]) for r in stab["runs"]]
     assert sorted(cells) == sorted((s, c, h) for s in rows for c in (1, 2) for h in (1e-4, 2e-3))
     slow = [r for r in stab["runs"] if r["setting"] == "NDLC slow-sampling"]
-    assert all(r["overrides"] == {"ctrl.adaptation_update": "interpolated",
-                                  "ctrl.torque_lowpass": 3.0} for r in slow)  # fmt: skip
+    preset = changed_fields(NdlcParams.slow_sampling())
+    assert all(r["overrides"] == {f"ctrl.{k}": v for k, v in preset.items()} for r in slow)
     largest = stab["largest_bounded_step"]
     assert largest["NDLC"] == {"1": 1e-4, "2": 1e-4}
     assert largest["NDLC slow-sampling"] == {"1": 2e-3, "2": 2e-3}

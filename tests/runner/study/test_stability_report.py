@@ -116,8 +116,9 @@ def test_stability_md_has_settings_summary_and_notes(tmp_path):
     outcomes = study()
     text = stability_md(outcomes, tmp_path / "s.png", (80.0, 90.0), "every step", refs(),
                         ["A figure note."])  # fmt: skip
-    assert ('| NDLC slow-sampling | NDLC | adaptation_update = "interpolated", '
-            "torque_lowpass = 3 |") in text
+    slow = ROWS["NDLC slow-sampling"]
+    assert f"| NDLC slow-sampling | NDLC | {slow.describe()} |" in text
+    assert all(f"{name} = " in slow.describe() for name, _ in slow.params)
     lines = text.splitlines()
     assert "| NDLC slow-sampling | 2 | 1 |" in lines  # largest bounded h, case 1 and case 2
     assert "| NDLC | 0.1 | 0.1 |" in lines

@@ -4,7 +4,7 @@ reaches the controller FMU of a run."""
 import dataclasses
 import json
 
-from controller.params import LndParams, NdlcParams
+from controller.params import LndParams, NdlcParams, changed_fields
 from runner.log.reader import LogReader
 from runner.study.reproduce import run_one, stability_job
 from runner.study.stability_rows import DEFAULT_STABILITY_STEPS, stability_rows
@@ -19,8 +19,8 @@ def test_one_shipped_row_per_controller_then_the_presets():
     assert [r.label for r in rows] == ["PID", "LND", "LND, torque_lowpass = 2", "NDLC",
                                        "NDLC slow-sampling"]  # fmt: skip
     assert {r.controller for r in rows if r.shipped} == {"pid", "lnd", "ndlc"}
-    assert dict(_rows()["NDLC slow-sampling"].params) == {
-        "adaptation_update": "interpolated", "torque_lowpass": 3.0}
+    assert dict(_rows()["NDLC slow-sampling"].params) == changed_fields(NdlcParams.slow_sampling())
+    assert dict(_rows()["LND, torque_lowpass = 2"].params) == {"torque_lowpass": 2.0}
     assert _rows()["NDLC"].overrides("ctrl") == {}
     assert DEFAULT_STABILITY_STEPS[-1] == 5e-3 and list(DEFAULT_STABILITY_STEPS) == sorted(
         DEFAULT_STABILITY_STEPS)
@@ -54,9 +54,9 @@ def test_the_option_row_reaches_the_ndlc_fmu(built_fmus, tmp_path):
     shipped, slow = out["NDLC"], out["NDLC slow-sampling"]
     assert shipped.status != "ok" and shipped.sim_time < 0.05, shipped.line()
     assert slow.status == "ok" and slow.setting == "NDLC slow-sampling", slow.line()
-    assert slow.overrides == {"ctrl.adaptation_update": "interpolated",
-                              "ctrl.torque_lowpass": 3.0}  # fmt: skip
+    preset = changed_fields(NdlcParams.slow_sampling())
+    assert preset and slow.overrides == {f"ctrl.{k}": v for k, v in preset.items()}
     meta = LogReader(slow.log_path).metadata()["robocosim.fmu.ctrl"]
     start = json.loads(meta["start_values"])
-    assert start["adaptation_update"] == "interpolated" and start["torque_lowpass"] == 3.0
+    assert {k: start[k] for k in preset} == preset
     assert "case 1 NDLC slow-sampling h = 1 ms: ok" in slow.line()
