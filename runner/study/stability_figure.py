@@ -123,17 +123,31 @@ def draw_stability(
                        label=f"{ctrl.upper()} continuous time, RMS over {ref.window_text}")
         ax.set_xscale("log")
         ax.set_yscale("log")
+        # the steps tried as the ticks, written as numbers (a log axis over less than a decade
+        # would write 2 x 10^0)
+        ticks = sorted({o.step * 1e3 for o in outcomes})
+        ax.set_xticks(ticks, [f"{t:g}" for t in ticks])
+        ax.set_xticks([], minor=True)
         ax.set(xlabel="communication step h (ms)", title=f"case {case}")
         ax.grid(alpha=0.3, which="both")
     _headroom(axes[0], len(settings))
     axes[0].set_ylabel(f"worst-joint RMS error over [{window[0]:g}, {window[1]:g}] s (deg)")
-    found: dict[str, object] = {}
-    for ax in axes:  # each label once (a setting may have points in one case only)
+    # every setting in table order (one that was bounded nowhere has only its markers along
+    # the top, and needs its entry all the same), then the reference lines, each once
+    handles, labels = [], []
+    for i, s in enumerate(settings):
+        if s in controller_of:
+            row = rows.get(s)
+            handles.append(plt.Line2D([], [], color=COLORS.get(controller_of[s], "k"),
+                                      marker=MARKERS[i % len(MARKERS)],
+                                      linestyle="--" if row is not None and not row.shipped
+                                      else "-"))  # fmt: skip
+            labels.append(s)
+    for ax in axes:
         for h, lab in zip(*ax.get_legend_handles_labels(), strict=True):
-            found.setdefault(lab, h)
-    # the settings in table order, then the reference lines
-    labels = [s for s in settings if s in found] + [k for k in found if k not in settings]
-    handles = [found[k] for k in labels]
+            if lab not in labels:
+                handles.append(h)
+                labels.append(lab)
     handles.append(plt.Line2D([], [], color="gray", marker="o", markerfacecolor="none",
                               linestyle="none"))  # fmt: skip
     labels.append("diverged or failed (hollow, along the top)")

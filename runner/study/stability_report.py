@@ -202,8 +202,11 @@ def _sentence(setting: str, cells: list[Precision], ref: CtReference | None) -> 
                 f"{' (every h tried)' if len(both) == len(cells) else ''}; worst RMS there "
                 f"{fmt_number(best.worst_rms_deg)} deg (case {best.where[0]}, joint "
                 f"{best.where[1]})")  # fmt: skip
-        if math.isfinite(best.vs_pid):
+        if math.isfinite(best.vs_pid) and best.vs_pid >= 1.0:
             text += f", {_ratio(best.vs_pid)} better than PID at that h"
+        elif math.isfinite(best.vs_pid):
+            text += (f", worse than PID at that h on a joint (PID's RMS over its: "
+                     f"{best.vs_pid:.3g})")  # fmt: skip
         below = [c for c in cells if c.unbounded and c.step < best.step]
         if below:
             text += (", though unbounded at h = " + ", ".join(

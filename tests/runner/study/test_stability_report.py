@@ -110,6 +110,13 @@ def test_precision_md_table_and_sentences():
     assert "up to h = 2 ms (every h tried)" in pid and "6.9 deg" in pid
     nd = next(ln for ln in lines if ln.startswith("- **NDLC**"))
     assert "up to h = 0.1 ms;" in nd
+    # bounded but worse than PID on a joint: said as such, not as "0.5x better"
+    worse = [run("PID", c, 1e-3, (1.0, 1.0, 1.0)) for c in (1, 2)] + [
+        run("NDLC", c, 1e-3, (0.1, 0.1, 2.0)) for c in (1, 2)]
+    text = precision_md(worse, {}, (80.0, 90.0))
+    nd = next(ln for ln in text.splitlines() if ln.startswith("- **NDLC**"))
+    assert "worse than PID at that h on a joint (PID's RMS over its: 0.5)" in nd
+    assert "better than PID" not in nd and "continuous time" not in text
 
 
 def test_stability_md_has_settings_summary_and_notes(tmp_path):
@@ -145,9 +152,13 @@ def test_figure_draws_a_reference_per_controller_and_notes_the_rest():
     assert any(n.startswith("PID: no continuous-time reference") for n in notes)
     styles = {ln.get_label(): ln.get_linestyle() for ln in ax1.get_lines()}
     assert styles["NDLC"] == "-" and styles["NDLC slow-sampling"] == "--"
-    # no reference at all: nothing drawn, nothing noted (the caller says why)
-    fig, notes = draw_stability(study(), ["NDLC"], ROWS, {}, (80.0, 90.0))
+    # no reference at all: nothing drawn, nothing noted (the caller says why); a setting
+    # bounded nowhere has no curve but keeps its legend entry (its markers along the top)
+    gone = [run("NDLC", c, 1e-3) for c in (1, 2)] + [run("PID", 1, 1e-3, (1.0, 1.0, 1.0))]
+    fig, notes = draw_stability(gone, ["PID", "NDLC"], ROWS, {}, (80.0, 90.0))
     assert notes == [] and not reference_lines(fig.axes[0])
+    legend = [t.get_text() for t in fig.legends[0].get_texts()]
+    assert legend[:2] == ["PID", "NDLC"]
 
 
 def test_counts_and_report_sections(tmp_path):
