@@ -1,7 +1,8 @@
 """Sampled errors over h next to the continuous-time reference (RMS of e over [10, 20] s, deg).
 
-Reads ``ndlc_1khz_sweep_20s.csv`` (from ``ndlc_1khz_sweep.py --stop 20``) and
-``ct_reference.csv`` (from ``ct_reference.py``) beside this script and prints a markdown
+Reads ``ndlc_1khz_sweep_20s.csv`` (from ``ndlc_1khz_sweep.py --stop 20``),
+``ndlc_1khz_sweep_layer.csv`` (90 s runs of ``slow_sampling()``; their [10, 20] s errors are
+those of a 20 s run, the loop being causal) and ``ct_reference.csv`` (from ``ct_reference.py``) beside this script and prints a markdown
 table: one row per setting and case, one column per step h, and the reference's value.
 Usage (from the repository root, instant)::
 
@@ -18,6 +19,9 @@ HERE = Path(__file__).resolve().parent
 # sweep setting -> (ct_reference controller, setting text of the matching CT row)
 REFERENCE = {
     "NDLC slow_sampling()": ("NDLC", "NDLC tau_f, T = 0.005 s, sgn ~ tanh(s/0.001)"),
+    "NDLC slow_sampling(relay_layer = 0)": (
+        "NDLC", "NDLC tau_f, T = 0.005 s, sgn ~ tanh(s/0.001)"
+    ),
     "NDLC shipped": ("NDLC", "NDLC tau_f, T = 0.005 s, sgn ~ tanh(s/0.001)"),
     "LND, torque_lowpass = 2": ("LND", "LND (C.1)-(C.4)"),
     "LND": ("LND", "LND (C.1)-(C.4)"),
@@ -29,8 +33,10 @@ def _tri(row: dict, prefix: str) -> str:
 
 
 def main() -> None:
-    with (HERE / "ndlc_1khz_sweep_20s.csv").open() as fh:
-        sweep = list(csv.DictReader(fh))
+    sweep: list[dict] = []
+    for name in ("ndlc_1khz_sweep_20s.csv", "ndlc_1khz_sweep_layer.csv"):
+        with (HERE / name).open() as fh:
+            sweep.extend(csv.DictReader(fh))
     with (HERE / "ct_reference.csv").open() as fh:
         ct = list(csv.DictReader(fh))
     steps = sorted({float(r["h_ms"]) for r in sweep})

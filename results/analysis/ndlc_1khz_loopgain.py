@@ -11,8 +11,10 @@ at two points:
 - ``start``: the start of case 1 (q = dq = 0, reference moving, s(0) = -dq_d(0)), where the
   cubic term of (14) has the incremental gain k1 (p + 3 s^2).
 
-It also prints the continuous-time fastest pole (log(rho)/h at h = 1 us) and the
-contribution of the sgn-driven adaptation per sample. Usage (from the repository root, ~20 s)::
+It also prints the continuous-time fastest pole (log(rho)/h at h = 1 us), the
+contribution of the sgn-driven adaptation per sample, and, with the adaptation on, the
+smallest boundary layer of sgn(s) for which the sampled loop is stable inside the layer
+(``relay_layer``, §4.5 of ``ndlc_1khz.md``). Usage (from the repository root, ~20 s)::
 
     python3 results/analysis/ndlc_1khz_loopgain.py
 """
@@ -151,5 +153,86 @@ def main() -> None:
               f" ~{dv * gain * h:.3g} rad/s per sample")  # fmt: skip
 
 
+def layer_map(p: NdlcParams, x: np.ndarray, h: float, xi0: np.ndarray) -> np.ndarray:
+    """One sample at rest inside the layer, adaptation on: x = (q, dq, applied torque, v_hat,
+    delta_hat, pending s), 18 entries.
+
+    At zero weights the weights enter the torque only through v_hat = xi0 . W (xi0: the
+    regressors at the point), and (22) moves W along xi0, so (v_hat, delta_hat) carry the whole
+    first-order effect of the adaptation; the leakages (<= 20 /s) act on W elementwise and are
+    negligible over a sample. The layer's width is that of a run at step h.
+    """
+    c = NdlcController(p)
+    c.compute(ZERO, ZERO, ZERO, ZERO, ZERO)
+    c.advance(h)  # the relay layer follows h from the first step on
+    c.tau_out = tuple(x[6:9])
+    n2 = np.sum(xi0 * xi0, axis=1)
+    c.weights = (x[9:12] / n2)[:, None] * xi0
+    c.delta_hat = tuple(x[12:15])
+    if p.adaptation_update == "interpolated":
+        c._pending = (xi0.copy(), list(x[15:18]), h)
+    plant = RobotPlant()
+    plant.set_state(tuple(x[:6]))
+    tau = c.compute(plant.q, plant.dq, ZERO, ZERO, ZERO)
+    c.advance(h)
+    plant.step(h, tau)
+    v = np.einsum("ij,ij->i", c.weights, xi0)
+    pending = c._pending[1] if c._pending is not None else ZERO
+    return np.array([*plant.get_state(), *c.tau_out, *v, *c.delta_hat, *pending])
+
+
+def rho_in_layer(p: NdlcParams, h: float, d: float = 1e-7) -> float:
+    """Spectral radius of :func:`layer_map` linearized at rest (s = 0, weights 0)."""
+    xi0 = NdlcController(p).network.regressors(np.zeros((3, 3)))
+    jac = np.empty((18, 18))
+    for j in range(18):
+        e = np.zeros(18)
+        e[j] = d
+        jac[:, j] = (layer_map(p, e, h, xi0) - layer_map(p, -e, h, xi0)) / (2 * d)
+    return float(np.max(np.abs(np.linalg.eigvals(jac))))
+
+
+def layer_threshold(h: float, **changes: object) -> float:
+    """Smallest relay_layer T (s) with rho_in_layer < 1 at step h (bisection, 1 %)."""
+    lo, hi = 1e-4, 10.0
+    while hi / lo > 1.01:
+        mid = (lo * hi) ** 0.5
+        if rho_in_layer(NdlcParams.slow_sampling(relay_layer=mid, **changes), h) < 1.0:
+            hi = mid
+        else:
+            lo = mid
+    return hi
+
+
+def layer_table() -> None:
+    """The relay layer that holds the loop at rest, over h: constant in T = w / (h rate)."""
+    p = NdlcParams()
+    rate = NdlcController(p)._relay_rate[0]
+    print(f"\nRelay layer (adaptation on, at rest; relay rate k3 (1 + beta |xi|^2_max) ="
+          f" {rate:.0f} rad/s^3): smallest T = relay_layer with rho < 1 inside the layer,"
+          " i.e. width w = T h rate\n")  # fmt: skip
+    variants = {
+        "slow_sampling() (interpolated, torque_lowpass = 3)": {},
+        "held update, torque_lowpass = 3": {"adaptation_update": "held"},
+        "interpolated, no torque low-pass": {"torque_lowpass": 0.0},
+    }
+    steps = (1e-4, 2e-4, 5e-4, 1e-3, 2e-3)
+    print("| variant | " + " | ".join(f"h = {h * 1e3:g} ms" for h in steps) + " |")
+    print("|---|" + "---|" * len(steps))
+    for name, changes in variants.items():
+        cells = []
+        for h in steps:
+            t = layer_threshold(h, **changes)
+            cells.append(f"T {t:.3g} s (w {t * h * rate:.3g} rad/s)" if t < 9.9 else "none")
+        print(f"| {name} | " + " | ".join(cells) + " |")
+    print("\nrho inside the layer, slow_sampling() with relay_layer = T:\n")
+    print("| T (s) | " + " | ".join(f"h = {h * 1e3:g} ms" for h in steps) + " |")
+    print("|---|" + "---|" * len(steps))
+    for t in (0.02, 0.04, 0.1):
+        rhos = [rho_in_layer(NdlcParams.slow_sampling(relay_layer=t), h) for h in steps]
+        print(f"| {t:g} | " + " | ".join(fmt(r) for r in rhos) + " |")
+
+
 if __name__ == "__main__":
     main()
+    layer_table()

@@ -51,16 +51,39 @@ SETTINGS: dict[str, tuple[str, Callable[[], SampledController]]] = {
         lambda: NdlcController(NdlcParams(eps=(0.0,) * 3, k3=(0.0,) * 3)),
     ),
     "ndlc_2ms_lowpass4": (
-        "NDLC slow_sampling(torque_lowpass = 4)",
-        lambda: NdlcController(NdlcParams.slow_sampling(torque_lowpass=4.0)),
+        "NDLC slow_sampling(relay_layer = 0, torque_lowpass = 4)",
+        lambda: NdlcController(NdlcParams.slow_sampling(relay_layer=0.0, torque_lowpass=4.0)),
     ),
     "ndlc_2ms_lowpass5_filter10": (
-        "NDLC slow_sampling(torque_lowpass = 5, tau_c_filter = 0.01)",
-        lambda: NdlcController(NdlcParams.slow_sampling(torque_lowpass=5.0, tau_c_filter=0.01)),
+        "NDLC slow_sampling(relay_layer = 0, torque_lowpass = 5, tau_c_filter = 0.01)",
+        lambda: NdlcController(
+            NdlcParams.slow_sampling(relay_layer=0.0, torque_lowpass=5.0, tau_c_filter=0.01)
+        ),
+    ),
+    # the relay layer (relay_layer, part of slow_sampling()): without it, and with one of the
+    # other two options left out
+    "ndlc_1khz_no_layer": (
+        "NDLC slow_sampling(relay_layer = 0)",
+        lambda: NdlcController(NdlcParams.slow_sampling(relay_layer=0.0)),
+    ),
+    "ndlc_layer_held": (
+        "NDLC slow_sampling(adaptation_update = held)",
+        lambda: NdlcController(NdlcParams.slow_sampling(adaptation_update="held")),
+    ),
+    "ndlc_layer_no_lowpass": (
+        "NDLC slow_sampling(torque_lowpass = 0)",
+        lambda: NdlcController(NdlcParams.slow_sampling(torque_lowpass=0.0)),
+    ),
+    "ndlc_layer_only": (
+        "NDLC, relay_layer = 0.1 only", lambda: NdlcController(NdlcParams(relay_layer=0.1))
+    ),
+    "ndlc_layer_0.04": (
+        "NDLC slow_sampling(relay_layer = 0.04)",
+        lambda: NdlcController(NdlcParams.slow_sampling(relay_layer=0.04)),
     ),
     "ndlc_1khz_lowpass2": (
-        "NDLC slow_sampling(torque_lowpass = 2)",
-        lambda: NdlcController(NdlcParams.slow_sampling(torque_lowpass=2.0)),
+        "NDLC slow_sampling(relay_layer = 0, torque_lowpass = 2)",
+        lambda: NdlcController(NdlcParams.slow_sampling(relay_layer=0.0, torque_lowpass=2.0)),
     ),
 }
 STEPS = (1e-4, 2e-4, 5e-4, 1e-3, 2e-3, 5e-3)

@@ -29,9 +29,12 @@ def main() -> None:
     ap.add_argument("--stop", type=float, default=20.0)
     ap.add_argument("--lowpass", type=float, default=3.0, help="torque_lowpass (samples)")
     ap.add_argument("--tau-c-filter", type=float, default=0.005)
+    ap.add_argument("--relay-layer", type=float, default=0.1, help="relay_layer (s); 0 = off")
     a = ap.parse_args()
     ctl = NdlcController(
-        NdlcParams.slow_sampling(torque_lowpass=a.lowpass, tau_c_filter=a.tau_c_filter)
+        NdlcParams.slow_sampling(
+            torque_lowpass=a.lowpass, tau_c_filter=a.tau_c_filter, relay_layer=a.relay_layer
+        )
     )
     plant = RobotPlant()
     ref, dist = paper_reference(a.case), paper_disturbance(a.case)
