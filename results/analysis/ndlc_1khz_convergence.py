@@ -2,8 +2,9 @@
 
 Reads ``ndlc_1khz_sweep_20s.csv`` (from ``ndlc_1khz_sweep.py --stop 20``),
 ``ndlc_1khz_sweep_layer.csv`` (90 s runs of ``slow_sampling()``; their [10, 20] s errors are
-those of a 20 s run, the loop being causal) and ``ct_reference.csv`` (from ``ct_reference.py``) beside this script and prints a markdown
-table: one row per setting and case, one column per step h, and the reference's value.
+those of a 20 s run, the loop being causal) and ``ct_reference.csv`` (from
+``ct_reference.py``) beside this script and prints a markdown table: one row per setting and
+case, one column per step h, and the reference's value.
 Usage (from the repository root, instant)::
 
     python3 results/analysis/ndlc_1khz_convergence.py

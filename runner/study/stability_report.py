@@ -205,8 +205,14 @@ def _sentence(setting: str, cells: list[Precision], ref: CtReference | None) -> 
         if math.isfinite(best.vs_pid) and best.vs_pid >= 1.0:
             text += f", {_ratio(best.vs_pid)} better than PID at that h"
         elif math.isfinite(best.vs_pid):
-            text += (f", worse than PID at that h on a joint (PID's RMS over its: "
-                     f"{best.vs_pid:.3g})")  # fmt: skip
+            text += (f", worse than PID there on a joint (PID's RMS is {best.vs_pid:.3g}x"
+                     " its)")  # fmt: skip
+            better = [c for c in both if math.isfinite(c.vs_pid) and c.vs_pid >= 1.0]
+            if better:
+                use = max(better, key=lambda c: c.step)
+                text += (f"; better than PID on every joint up to h = {_ms(use.step)} ms"
+                         f" (worst RMS {fmt_number(use.worst_rms_deg)} deg,"
+                         f" {_ratio(use.vs_pid)} better)")  # fmt: skip
         below = [c for c in cells if c.unbounded and c.step < best.step]
         if below:
             text += (", though unbounded at h = " + ", ".join(

@@ -115,8 +115,16 @@ def test_precision_md_table_and_sentences():
         run("NDLC", c, 1e-3, (0.1, 0.1, 2.0)) for c in (1, 2)]
     text = precision_md(worse, {}, (80.0, 90.0))
     nd = next(ln for ln in text.splitlines() if ln.startswith("- **NDLC**"))
-    assert "worse than PID at that h on a joint (PID's RMS over its: 0.5)" in nd
+    assert "worse than PID there on a joint (PID's RMS is 0.5x its)" in nd
     assert "better than PID" not in nd and "continuous time" not in text
+    # bounded further than it is useful: the sentence also gives where it still beats PID
+    mixed = worse + [run("PID", c, 1e-4, (1.0, 1.0, 1.0)) for c in (1, 2)] + [
+        run("NDLC", c, 1e-4, (0.01, 0.01, 0.1)) for c in (1, 2)]
+    text = precision_md(mixed, {}, (80.0, 90.0))
+    nd = next(ln for ln in text.splitlines() if ln.startswith("- **NDLC**"))
+    assert "up to h = 1 ms" in nd and "worse than PID there on a joint" in nd
+    assert "better than PID on every joint up to h = 0.1 ms (worst RMS 0.1 deg, 10x better)" \
+        in nd
 
 
 def test_stability_md_has_settings_summary_and_notes(tmp_path):
