@@ -10,6 +10,9 @@ The policy (the README's "Output files"), the same for ``run -o``, ``export -o``
 - a folder given where a file is expected (or a file where a folder is expected) is refused;
 - a device or FIFO (``/dev/null``, a named pipe) is written in place, never replaced by a
   regular file; a symlink is followed, and its target replaced, not the link;
+- ``-`` means standard output, as in most Unix tools: a command that can write its output
+  there (``export`` of a CSV table) does so, every other one refuses it and says what to give
+  instead (it never writes a file named ``-``);
 - tables and figures are written to a temporary file in the target's folder and renamed over
   the target when complete; a log is written in place (a killed run leaves what it logged where
   the user looks for it) under an exclusive lock, so that a second writer is refused.
@@ -26,6 +29,41 @@ from pathlib import Path
 from runner.errors import InputError
 
 StrPath = str | os.PathLike[str]
+
+#: How a user names standard output where an output file is expected.
+STDOUT = "-"
+
+
+def is_stdout(path: StrPath) -> bool:
+    """Whether an output argument means standard output (``-``).
+
+    ``./-`` normalizes to ``-`` too (as a :class:`~pathlib.Path` does); a file named ``-``
+    can still be given with a folder in its path (``out/-``, an absolute path).
+    """
+    return os.fspath(path) == STDOUT
+
+
+def refuse_stdout(path: StrPath | None, option: str, why: str, instead: str) -> None:
+    """Refuse ``-`` (standard output) as an output this command cannot write to a stream.
+
+    Parameters
+    ----------
+    path
+        The output as the user gave it (``None``: not given).
+    option
+        How the user gave it (``-o``, ``--out``), for the message.
+    why
+        Why this output cannot go to standard output.
+    instead
+        What to give instead (``give a file name, e.g. -o run.mcap``).
+
+    Raises
+    ------
+    runner.errors.InputError
+        ``path`` is ``-``.
+    """
+    if path is not None and is_stdout(path):
+        raise InputError(f"{option} -: '-' means standard output, but {why}; {instead}")
 
 
 def _stat(path: Path) -> os.stat_result | None:
@@ -56,6 +94,8 @@ def check_output(path: StrPath, inputs: Iterable[StrPath] = (), option: str = "-
     option
         How the user gave it, for messages.
     """
+    refuse_stdout(path, option, "this output cannot be written to standard output",
+                  "give a file name")
     p = Path(path)
     st = _stat(p)
     if st is None:
@@ -73,7 +113,9 @@ def check_output(path: StrPath, inputs: Iterable[StrPath] = (), option: str = "-
 
 def check_output_dir(path: StrPath, inputs: Iterable[StrPath] = (), option: str = "--out"
                      ) -> Path:
-    """Refuse an output folder that exists as something else, or that is an input."""
+    """Refuse an output folder that exists as something else, or that is an input (or ``-``)."""
+    refuse_stdout(path, option, "this command writes a folder of files",
+                  "give a folder name")
     p = Path(path)
     st = _stat(p)
     if st is not None and not stat.S_ISDIR(st.st_mode):

@@ -22,8 +22,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     """Plot and print the figure's path."""
+    from runner.files import refuse_stdout
     from runner.tools.plot import plot
 
+    refuse_stdout(args.out, "-o", "a figure is written to a file (its suffix says the format)",
+                  "give a file name, e.g. -o fig.png")
     res = plot(args.log, args.signals, out=args.out, window=args.window,
                degrees=not args.radians)
     for note in res.notes:

@@ -32,9 +32,11 @@ def run(args: argparse.Namespace) -> int:
     With ``--set`` and no ``--tolerance`` the user asked for the effect of a change: the
     deviation is reported and the exit status is 0.
     """
-    from runner.files import check_output, check_unlocked
+    from runner.files import check_output, check_unlocked, refuse_stdout
     from runner.tools.replay import replay
 
+    refuse_stdout(args.out, "-o", "replay prints its deviation table there and writes an MCAP "
+                  "file", "give a file name, e.g. -o replay.mcap")
     if args.out is not None:  # never the log read or the FMU driven; never a folder
         check_output(args.out, [p for p in (args.log, args.fmu) if p is not None])
         check_unlocked(args.out)

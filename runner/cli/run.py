@@ -40,10 +40,16 @@ def run(args: argparse.Namespace) -> int:
 
     from runner.api import run as run_scenario
     from runner.cli.scenario_options import apply_scenario_options
-    from runner.files import check_output, check_unlocked
+    from runner.files import check_output, check_unlocked, refuse_stdout
     from runner.system.scenario import load_scenario
     from runner.tools.table_run import TableRecorder, table_format
 
+    # the summary line is printed on standard output: a log or table there would be mixed
+    # with it (and an MCAP log is written in place, under a lock)
+    refuse_stdout(args.output, "-o", "robocosim run prints its summary there",
+                  "give a file name (-o run.mcap, or -o run.csv for the result table), then "
+                  "robocosim export run.mcap -o - writes the log's signals as CSV to standard "
+                  "output")
     sc = load_scenario(args.scenario)
     problems = apply_scenario_options(sc, args)
     table = args.output if args.output is not None and table_format(args.output) else None

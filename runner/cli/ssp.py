@@ -38,10 +38,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     """Resolve, export, print what was written; 0 ok, 2 bad input."""
     from runner.cli.scenario_options import apply_scenario_options
+    from runner.files import refuse_stdout
     from runner.log.header import package_version
     from runner.system.scenario import load_scenario
     from runner.system.ssp_export import export_ssp
 
+    refuse_stdout(args.output, "-o", "an SSP archive is a zip file, which needs a file",
+                  "give a file name, e.g. -o system.ssp")
     out = Path(args.output)
     if out.suffix.lower() != ".ssp":
         raise InputError(f"{out}: the output must be an .ssp file")

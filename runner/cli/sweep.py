@@ -59,10 +59,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     """Run the sweep; print a summary; 0 all ok, 1 some case failed, 2 bad input, 130 Ctrl-C."""
-    from runner.files import check_output_dir
+    from runner.files import check_output_dir, refuse_stdout
     from runner.sweep.config import load_sweep
     from runner.sweep.dispatch import SweepInterrupted, check_sweep, fmu_folder, run_sweep
 
+    # before any build: the folder is checked again below, once its default is known
+    refuse_stdout(args.out, "--out", "a sweep writes a folder of files", "give a folder name")
     if args.workers is not None and args.workers < 1:
         raise InputError(f"--workers {args.workers}: must be >= 1")
     if args.recycle_after is not None and args.recycle_after < 0:

@@ -7,14 +7,18 @@ CSV values are written in their shortest round-tripping form (Arrow's CSV writer
 ``-inf`` stand for non-finite values. Columns keep their FMI types: Integer and Enumeration
 as integers, Boolean as ``true``/``false`` (Parquet int64 and bool), String as text (the value
 logged last at or before each row's time; in CSV in double quotes, as every text value then).
+A CSV table may go to standard output (``out="-"``); a Parquet file may not: its metadata is
+written last, in a footer that readers seek to, so it needs a file.
 """
 
 from __future__ import annotations
 
+import contextlib
 import difflib
 import fnmatch
 import json
 import os
+import sys
 from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -22,7 +26,7 @@ from pathlib import Path
 import numpy as np
 
 from runner.errors import InputError
-from runner.files import check_output, replace_file
+from runner.files import check_output, is_stdout, refuse_stdout, replace_file
 from runner.log.stream import Column, LogStream, open_log
 from runner.timebase import parse_window
 
@@ -172,11 +176,23 @@ def _arrow_table(t_ns: np.ndarray, values: np.ndarray, schema, kinds: list[str] 
     return pa.Table.from_arrays(arrays, schema=schema)
 
 
+@contextlib.contextmanager
+def _destination(path: Path | None, inputs: list[Path]) -> Iterator[Path | None]:
+    """Where the table goes: ``None`` for standard output, else :func:`replace_file`'s file."""
+    if path is None:
+        sys.stdout.flush()  # what was printed before stays before the table
+        yield None
+        sys.stdout.flush()
+        return
+    with replace_file(path, inputs) as tmp:
+        yield tmp
+
+
 @dataclass
 class ExportResult:
-    """What :func:`export` wrote."""
+    """What :func:`export` wrote (``path`` is ``None`` for standard output)."""
 
-    path: Path
+    path: Path | None
     rows: int
     columns: list[str]
     t_first: float | None
@@ -200,7 +216,7 @@ def export(log_path: str | os.PathLike[str], fmt: str = "csv",
     window
         ``"A:B"`` in seconds, both included (either side may be empty).
     out
-        Output file.
+        Output file; ``"-"`` writes a CSV table to standard output.
     batch_rows
         Rows per Parquet row group, and per block of CSV formatted at once (memory about
         batch_rows x columns x 30 bytes).
@@ -208,10 +224,16 @@ def export(log_path: str | os.PathLike[str], fmt: str = "csv",
     Raises
     ------
     InputError
-        Unknown format or signal, bad window, unreadable log.
+        Unknown format or signal, bad window, unreadable log, Parquet to standard output.
     """
     if fmt not in FORMATS:
         raise InputError(f"--format {fmt!r}: expected one of {', '.join(FORMATS)}")
+    to_stdout = out is not None and is_stdout(out)
+    if fmt == "parquet":
+        refuse_stdout(out, "-o", "a Parquet file cannot be written to a stream (its metadata "
+                      "is a footer that readers seek to)",
+                      "give a file name (-o run.parquet), or use --format csv to write the "
+                      "table to standard output")
     win = parse_window(window)
     log = open_log(log_path, full=False)  # the export pass itself reports the recovery
     string_names = select_strings(log, signals)
@@ -223,8 +245,9 @@ def export(log_path: str | os.PathLike[str], fmt: str = "csv",
     kinds = column_types(log, cols)
     strings = _StringValues(Path(log.path), string_names) if string_names else None
     path = Path(out) if out is not None else Path(log.path).with_suffix("." + fmt)
-    check_output(path, [log.path])
-    if path.suffix.lower() in {".mcap", ".csv", ".parquet"} - {"." + fmt}:
+    if not to_stdout:
+        check_output(path, [log.path])
+    if not to_stdout and path.suffix.lower() in {".mcap", ".csv", ".parquet"} - {"." + fmt}:
         raise InputError(f"-o {path}: a {fmt} file should not be named {path.suffix}; "
                          f"use .{fmt}")
     names = [c.name for c in cols] + string_names
@@ -243,7 +266,7 @@ def export(log_path: str | os.PathLike[str], fmt: str = "csv",
                for c, k in zip(cols, kinds, strict=True)]
     fields += [pa.field(n, pa.string(), metadata={"type": "String"}) for n in string_names]
     schema = pa.schema(fields, metadata={"source": Path(log.path).name})
-    with replace_file(path, [log.path]) as tmp:
+    with _destination(None if to_stdout else path, [log.path]) as tmp:
         if fmt == "csv":
             from concurrent.futures import ThreadPoolExecutor
 
@@ -257,7 +280,8 @@ def export(log_path: str | os.PathLike[str], fmt: str = "csv",
             if strings is not None:  # String values may hold commas and quotes
                 text = schema
                 options = pacsv.WriteOptions(quoting_style="needed")
-            with pacsv.CSVWriter(str(tmp), text, write_options=options) as writer, \
+            sink = sys.stdout.buffer if tmp is None else str(tmp)
+            with pacsv.CSVWriter(sink, text, write_options=options) as writer, \
                     ThreadPoolExecutor(min(8, os.cpu_count() or 1)) as pool:
                 csv_t: list[np.ndarray] = []
                 csv_v: list[np.ndarray] = []
@@ -321,4 +345,4 @@ def export(log_path: str | os.PathLike[str], fmt: str = "csv",
         notes.append(f"{log.dropped_rows} row(s) present on only some channels were left out")
     if rows == 0:
         notes.append("no samples in the selection" + (f" (window {window})" if window else ""))
-    return ExportResult(path, rows, names, t_first, t_last, notes)
+    return ExportResult(None if to_stdout else path, rows, names, t_first, t_last, notes)

@@ -100,6 +100,25 @@ def test_an_output_never_replaces_an_input_or_a_folder(unchanged: Path, args, wo
     refused(robocosim(*args, cwd=unchanged), 2, *words)
 
 
+@pytest.mark.parametrize(("args", "words"), [
+    (["run", "s.toml", *FMU, "-o", "-"], ["-o -", "standard output", "-o run.mcap"]),
+    (["replay", "log.mcap", "--instance", "ctrl", "-o", "-"], ["-o -", "-o replay.mcap"]),
+    (["plot", "log.mcap", "plant.q", "-o", "-"], ["-o -", "-o fig.png"]),
+    (["ssp", "s.toml", *FMU, "-o", "-"], ["-o -", "-o system.ssp"]),
+    (["export", "log.mcap", "--format", "parquet", "-o", "-"], ["-o -", "--format csv"]),
+    (["build", "--out", "-"], ["--out -", "folder name"]),
+    (["reproduce", "--out", "-"], ["--out -", "folder name"]),
+    (["reproduce", "--runs", "-"], ["--runs -", "folder name"]),
+    (["sweep", "sweep.toml", "--no-build", *FMU, "--out", "-"], ["--out -", "folder name"]),
+])
+def test_standard_output_where_it_cannot_go_is_refused(unchanged: Path, args, words) -> None:
+    """``-`` means standard output: refused, saying what to give, where the output is a log, a
+    figure, an archive, a Parquet file or a folder; never a file named ``-``."""
+    res = robocosim(*args, cwd=unchanged)
+    refused(res, 2, *words)
+    assert res.stdout == ""
+
+
 def test_a_device_is_written_in_place_not_replaced(work: Path) -> None:
     res = robocosim("export", "log.mcap", "-o", "/dev/null", cwd=work)
     assert res.returncode == 0 and "Traceback" not in res.stderr, res.stderr

@@ -201,6 +201,37 @@ def test_cli_export_plot_info(log: tuple[Path, np.ndarray, np.ndarray], tmp_path
     assert p.returncode == 0 and "finished" in p.stdout
 
 
+def test_csv_to_standard_output(log: tuple[Path, np.ndarray, np.ndarray],
+                                tmp_path: Path) -> None:
+    """``-o -`` is standard output (the Unix convention): the same bytes as the CSV file, on
+    stdout alone, and no file named ``-``."""
+    path, _, _ = log
+    p = subprocess.run([sys.executable, "-m", "runner.cli", "export", str(path), "-o", "-"],
+                       capture_output=True, cwd=tmp_path, timeout=120, stdin=subprocess.DEVNULL)
+    assert p.returncode == 0, p.stderr
+    export(path, "csv", out=tmp_path / "file.csv")
+    assert p.stdout == (tmp_path / "file.csv").read_bytes()
+    assert not (tmp_path / "-").exists()
+
+
+def test_parquet_to_standard_output_is_refused(log: tuple[Path, np.ndarray, np.ndarray],
+                                               tmp_path: Path) -> None:
+    path, _, _ = log
+    p = subprocess.run([sys.executable, "-m", "runner.cli", "export", str(path), "--format",
+                        "parquet", "-o", "-"], capture_output=True, text=True, cwd=tmp_path,
+                       timeout=120, stdin=subprocess.DEVNULL)
+    assert p.returncode == 2 and p.stdout == "" and "Traceback" not in p.stderr
+    assert "Parquet" in p.stderr and "--format csv" in p.stderr
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_a_file_named_dash_needs_a_folder_in_its_path(
+        log: tuple[Path, np.ndarray, np.ndarray], tmp_path: Path) -> None:
+    path, _, _ = log
+    res = export(path, "csv", out=tmp_path / "-")
+    assert res.path == tmp_path / "-" and (tmp_path / "-").stat().st_size > 0
+
+
 def test_plot_units_in_degrees() -> None:
     from runner.tools.plot import display_unit
 
