@@ -57,6 +57,10 @@ def describe(path: str | os.PathLike[str]) -> str:
                      f", limit violations {result.get('limit_violations', '?')}{err}")
     else:
         lines.append("run:        no result record (the run did not finish writing its log)")
+    if not rep:
+        ended = ending(result or {}, log.events, run.get("stop"))
+        if ended:
+            lines.append(f"ended:      {ended}")
     data = log.data_channels()
     times = [(c.t_first, c.t_last) for c in data if c.t_first is not None]
     if times:
@@ -85,6 +89,48 @@ def describe(path: str | os.PathLike[str]) -> str:
         lines.append("attachments: " + ", ".join(f"{a['name']} ({a['size']} bytes)"
                                                  for a in log.attachments))
     return "\n".join(lines)
+
+
+def ending(result: dict[str, str], events: list[dict], stop: str | None) -> str | None:
+    """How a run that an FMU ended early (FMI 2.0 section 4.2.3) ended; ``None`` otherwise.
+
+    Parameters
+    ----------
+    result
+        The log's ``robocosim.result`` record (empty when the log has none).
+    events
+        The log's ``/events`` messages: an unfinished log still has the ``terminated`` event.
+    stop
+        The planned stop time (s), as recorded in ``robocosim.run``.
+
+    Returns
+    -------
+    str or None
+        ``terminated by 't' at t = 0.4 s (fmi2Terminated, its last successful time 0.45 s),
+        before the planned stop 1.0 s``.
+    """
+    who: str | None = result.get("terminated_by") or None
+    at: object = result.get("t_end")
+    last: object = result.get("last_successful_time") or None  # "": the FMU did not say
+    if who is None:  # no result record (or an older one): the master's event says the same
+        ev = next((e for e in events if e.get("kind") == "terminated"), None)
+        if ev is None:
+            return None
+        who, at = str(ev.get("source", "?")), ev.get("time")
+        data = ev.get("data") if isinstance(ev.get("data"), dict) else {}
+        last = data.get("last_successful_time")
+    text = f"terminated by {who!r} at t = {_seconds(at)} s (fmi2Terminated"
+    text += f", its last successful time {_seconds(last)} s)" if last is not None else ")"
+    if stop:
+        text += f", before the planned stop {_seconds(stop)} s"
+    return text
+
+
+def _seconds(value: object) -> str:
+    try:
+        return f"{float(value):.9g}"  # type: ignore[arg-type]
+    except (TypeError, ValueError):
+        return str(value)
 
 
 def _json_list(text: str | None) -> list[str]:
