@@ -60,6 +60,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     """Run the sweep; print a summary; 0 all ok, 1 some case failed, 2 bad input, 130 Ctrl-C."""
     from runner.files import check_output_dir, refuse_stdout
+    from runner.sweep.bases import uses_fmu_folder
     from runner.sweep.config import load_sweep
     from runner.sweep.dispatch import SweepInterrupted, check_sweep, fmu_folder, run_sweep
 
@@ -72,8 +73,10 @@ def run(args: argparse.Namespace) -> int:
     if args.scheduler and args.workers is not None:
         raise InputError("--workers applies to the LocalCluster only; not with --scheduler")
     spec = load_sweep(args.sweep)
-    fmu_dir = (args.fmu_dir or fmu_folder(spec)).resolve()
-    if not args.no_build and not args.dry_run:  # a dry run checks; it builds nothing
+    # SSP systems bring their FMUs: a sweep of them only builds and copies none
+    fmu_dir = (args.fmu_dir or fmu_folder(spec)).resolve() \
+        if uses_fmu_folder(spec.scenarios) else None
+    if fmu_dir is not None and not args.no_build and not args.dry_run:  # a dry run builds nothing
         _build(fmu_dir)
     out = args.out if args.out is not None else Path("runs") / "sweeps" / spec.name
     check_output_dir(out, [args.sweep])
@@ -84,7 +87,8 @@ def run(args: argparse.Namespace) -> int:
         for c in cases:
             params = ", ".join(f"{k}={v}" for k, v in c.parameters.items())
             print(f"{c.case_id}  {params}")
-        print(f"{len(cases)} cases; FMUs from {fmu_dir}; output would go to {out}")
+        fmus = fmu_dir if fmu_dir is not None else "the SSP systems"
+        print(f"{len(cases)} cases; FMUs from {fmus}; output would go to {out}")
         return 0
     # A SIGTERM (a batch system's time limit, ``kill``) or SIGHUP stops the sweep like Ctrl-C
     # (runner.cli installs the handlers): finished cases are saved and the same command resumes.

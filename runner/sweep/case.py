@@ -70,8 +70,8 @@ def run_case(case: CaseSpec) -> dict[str, Any]:
             sc = Scenario(
                 tomllib.loads(case.scenario_text), Path(case.scenario), case.scenario_text
             )
-        else:
-            sc = load_scenario(case.scenario)
+        else:  # an SSP system (or a case of an earlier release, without the text)
+            sc = load_scenario(case.load_from or case.scenario)
         # The log is written in this process: a sweep already keeps every core busy.
         done = run_tracked(
             sc, fmu_dir=case.fmu_dir, overrides=case.overrides, stop=case.stop,

@@ -6,7 +6,8 @@ full co-simulation of a base scenario with a set of overrides. Example::
     description = "PID under +-20 % mass error"
 
     [sweep]
-    scenario = "../case2_pid.toml"   # or a list: one grid dimension ("scenario")
+    scenario = "../case2_pid.toml"   # or a list: one grid dimension ("scenario"); also an
+                                      # SSP system (.ssp, .ssd; runner.sweep.bases)
     samples = 30                      # random draws (per grid point); 1 if nothing is random
     seed = 2024
     stop = 90.0                       # s, overrides the scenario's horizon (optional)
@@ -58,6 +59,7 @@ from typing import Any
 import numpy as np
 
 from runner.errors import InputError
+from runner.sweep.bases import read_base
 from runner.system.toml_file import read_toml
 
 #: Most cases one sweep file may expand to (a range of 1e11 points would need 745 GiB before
@@ -126,7 +128,9 @@ class CaseSpec:
 
     Everything is plain data (paths as strings) so that it travels to any Dask worker.
     ``scenario_text`` is the base scenario as it was when the sweep was expanded (the case runs
-    that text; ``scenario`` is its path, for relative paths inside it).
+    that text; ``scenario`` is its path, for relative paths inside it). An SSP system has no
+    text: the case loads ``load_from`` (an ``.ssp`` archive's copy unpacked in the output
+    folder, :mod:`runner.sweep.bases`), or ``scenario`` itself (an ``.ssd``).
     """
 
     case_id: str
@@ -145,6 +149,7 @@ class CaseSpec:
     plant: str = "plant"
     reference: str = "source"
     scenario_text: str = ""
+    load_from: str = ""
 
 
 @dataclass
@@ -236,10 +241,10 @@ class SweepSpec:
         grid_values = [p.values for p in grid]
         for scen in self.scenarios:
             # A changed base scenario changes its cases' ids (resume re-runs them).
-            # Each case carries the scenario's text: a file edited during the sweep does not
-            # change the cases already sent.
-            scen_text = Path(scen).read_text(encoding="utf-8")
-            scen_hash = hashlib.sha256(scen_text.encode()).hexdigest()
+            # Each case carries the scenario's text (or loads an SSP archive's unpacked copy):
+            # a file edited during the sweep does not change the cases already sent.
+            base = read_base(Path(scen), out_dir)
+            scen_hash = base.sha256
             for gp, combo in enumerate(itertools.product(*grid_values)):
                 for s in range(n_samples):
                     params: dict[str, Any] = {}
@@ -278,7 +283,8 @@ class SweepSpec:
                             case_id=case_id,
                             index=index,
                             scenario=str(scen),
-                            scenario_text=scen_text,
+                            scenario_text=base.text,
+                            load_from=str(base.load_from or ""),
                             overrides=overrides,
                             parameters={"scenario": scen.stem, **params},
                             stop=stop,

@@ -15,6 +15,7 @@ Output folder::
 
     OUT/sweep.toml          copy of the sweep file
     OUT/fmus/*.fmu          the FMUs every case uses (copied once; kept on resume)
+    OUT/ssp/<name>-<hash>/  each .ssp base scenario, unpacked once; its cases load its SSD
     OUT/cases.json          the expanded cases (id, scenario, overrides)
     OUT/cases/<id>.json     one record per finished case: the resume state
     OUT/logs/<id>.mcap      one log per case
@@ -44,6 +45,7 @@ from pathlib import Path
 from typing import Any
 
 from runner.errors import InputError
+from runner.sweep.bases import unpack_ssp
 from runner.sweep.case import DEFAULT_RUNNER, METRIC_COLUMNS, RunnerRef, resolve_runner
 from runner.sweep.config import CaseSpec, SweepSpec
 
@@ -111,19 +113,21 @@ def execute_case(case: CaseSpec, runner: RunnerRef, recycle_after: int) -> dict[
 def fmu_folder(spec: SweepSpec) -> Path:
     """The folder where the sweep's bare FMU names are found (and built before dispatch).
 
-    ``[sweep] fmu_dir``, else ``$ROBOCOSIM_FMU_DIR``, else the first scenario's rule
-    (``[simulation] fmu_dir``, default ``../build/fmus`` next to the scenario).
+    ``[sweep] fmu_dir``, else ``$ROBOCOSIM_FMU_DIR``, else the first TOML scenario's rule
+    (``[simulation] fmu_dir``, default ``../build/fmus`` next to the scenario). A sweep of SSP
+    systems only needs none (:func:`runner.sweep.bases.uses_fmu_folder`): their FMUs are theirs.
     """
-    from runner.system.scenario import DEFAULT_FMU_DIR, FMU_DIR_ENV, load_scenario
+    from runner.system.scenario import DEFAULT_FMU_DIR, FMU_DIR_ENV, is_ssp, load_scenario
 
     if spec.fmu_dir is not None:
         return spec.fmu_dir
     if os.environ.get(FMU_DIR_ENV):
         return Path(os.environ[FMU_DIR_ENV]).resolve()
-    sc = load_scenario(spec.scenarios[0])
+    first = next((s for s in spec.scenarios if not is_ssp(s)), spec.scenarios[0])
+    sc = load_scenario(first)
     sim = sc.data.get("simulation", {})
     rel = sim.get("fmu_dir", DEFAULT_FMU_DIR) if isinstance(sim, dict) else DEFAULT_FMU_DIR
-    return (spec.scenarios[0].parent / str(rel)).resolve()
+    return (first.parent / str(rel)).resolve()
 
 
 def snapshot_fmus(fmu_dir: Path, out: Path) -> Path:
@@ -521,6 +525,8 @@ def run_sweep(
         spec.fmu_dir = fmu_dir
     nominals = check_sweep(spec, fmu_dir) if check else {}
     cases = spec.cases(out, nominals)
+    for archive, ssd in sorted({(c.scenario, c.load_from) for c in cases if c.load_from}):
+        unpack_ssp(Path(archive), Path(ssd))  # before dispatch: every case loads this copy
     store = ResultStore(out)
     (out / "sweep.toml").write_text(spec.text, encoding="utf-8")
     (out / "cases.json").write_text(

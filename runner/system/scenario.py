@@ -282,6 +282,15 @@ class Scenario:
         return _Resolver(self).run()
 
 
+#: File suffixes read as an SSP system rather than a TOML scenario.
+SSP_SUFFIXES = (".ssp", ".ssd")
+
+
+def is_ssp(path: str | os.PathLike[str]) -> bool:
+    """Whether ``path`` names an SSP system (an ``.ssp`` archive or an ``.ssd`` file)."""
+    return Path(path).suffix.lower() in SSP_SUFFIXES
+
+
 def load_scenario(path: str | os.PathLike[str]) -> Scenario:
     """Parse a scenario file (TOML syntax only; see :meth:`Scenario.resolve` for the rest).
 
@@ -294,7 +303,7 @@ def load_scenario(path: str | os.PathLike[str]) -> Scenario:
         The file is missing or is not valid TOML (the message carries line and column).
     """
     p = Path(path)
-    if p.suffix.lower() in (".ssp", ".ssd"):  # an SSP system (runner.system.ssp_import)
+    if is_ssp(p):  # an SSP system (runner.system.ssp_import)
         from runner.system.ssp_import import read_ssp
 
         data, text = read_ssp(p)
