@@ -14,6 +14,35 @@ import numpy as np
 from runner.log.writer import channel_schema
 from runner.master.observers import ExecutionView
 from runner.system.model import System
+from runner.system.scenario import is_ssp
+from runner.system.ssp_import import SSD_NAME
+
+#: Media types of the scenario file attached to a log. TOML has its registered type; an SSD
+#: is XML (RFC 7303: ``application/xml``, which every viewer shows as text). The SSP
+#: standard's ``application/x-ssp-definition`` names an SSD as a component's type, not as a
+#: file's content type.
+TOML_MEDIA_TYPE = "application/toml"
+SSD_MEDIA_TYPE = "application/xml"
+JSON_MEDIA_TYPE = "application/json"
+
+
+def scenario_attachment(sysm: System) -> tuple[str, str, bytes] | None:
+    """The scenario file as it was read: ``(name, media type, bytes)``, or ``None`` if none.
+
+    A TOML scenario is attached under its file name; an SSP system as its SSD, the XML text
+    that was read (an ``.ssp`` archive's ``SystemStructure.ssd``, not the archive itself).
+    """
+    if not sysm.scenario_text:
+        return None
+    data = sysm.scenario_text.encode()
+    path = sysm.scenario_path
+    if path is None:
+        return "scenario.toml", TOML_MEDIA_TYPE, data
+    if path.suffix.lower() == ".ssp":
+        return SSD_NAME, SSD_MEDIA_TYPE, data
+    if is_ssp(path):
+        return path.name, SSD_MEDIA_TYPE, data
+    return path.name, TOML_MEDIA_TYPE, data
 
 
 def log_header(ex: ExecutionView, path: Path, compression: str) -> dict[str, Any]:

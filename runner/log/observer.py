@@ -8,7 +8,7 @@ from typing import Any
 
 import numpy as np
 
-from runner.log.header import log_header
+from runner.log.header import JSON_MEDIA_TYPE, log_header, scenario_attachment
 from runner.log.writer import LogClient
 from runner.master.native.plan import NativePlan, Recorder
 from runner.master.observers import ExecutionView, Observer
@@ -93,10 +93,10 @@ class McapLogger(Observer):
         self.path.parent.mkdir(parents=True, exist_ok=True)
         header = log_header(ex, self.path, self.compression)
         self.client = LogClient(header, in_process=self.in_process)
-        if ex.system.scenario_text:
-            name = ex.system.scenario_path.name if ex.system.scenario_path else "scenario.toml"
-            self.client.attachment(name, "application/toml", ex.system.scenario_text.encode())
-        self.client.attachment("resolved_scenario.json", "application/json",
+        attached = scenario_attachment(ex.system)
+        if attached is not None:
+            self.client.attachment(*attached)
+        self.client.attachment("resolved_scenario.json", JSON_MEDIA_TYPE,
                                ex.resolved_json().encode())
 
     def _drain(self) -> None:
