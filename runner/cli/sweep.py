@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import sys
+from collections.abc import Callable
 from pathlib import Path
 
 from runner import proc
@@ -62,7 +63,13 @@ def run(args: argparse.Namespace) -> int:
     from runner.files import check_output_dir, refuse_stdout
     from runner.sweep.bases import uses_fmu_folder
     from runner.sweep.config import load_sweep
-    from runner.sweep.dispatch import SweepInterrupted, check_sweep, fmu_folder, run_sweep
+    from runner.sweep.dispatch import (
+        DONE_STATUSES,
+        SweepInterrupted,
+        check_sweep,
+        fmu_folder,
+        run_sweep,
+    )
 
     # before any build: the folder is checked again below, once its default is known
     refuse_stdout(args.out, "--out", "a sweep writes a folder of files", "give a folder name")
@@ -107,20 +114,34 @@ def run(args: argparse.Namespace) -> int:
     except SweepInterrupted as exc:
         o = exc.outcome
         print(
-            f"robocosim sweep: interrupted; {o.ok + o.failed} of {o.total} cases saved in "
+            f"robocosim sweep: interrupted; {o.saved} of {o.total} cases saved in "
             f"{o.out_dir}; run the same command again to finish",
             file=sys.stderr,
         )
         return proc.stop_exit_code()
     print(outcome.summary())
-    if outcome.failed:
-        failed = [r for r in outcome.records.values() if r.get("status") != "ok"]
-        for r in failed[:10]:
-            print(f"  failed {r['case_id']}: {r.get('error')}", file=sys.stderr)
-        if len(failed) > 10:
-            print(f"  ... and {len(failed) - 10} more (see results.csv)", file=sys.stderr)
-        return 1
-    return 0
+    rows = list(outcome.records.values())
+    _list_cases("terminated", [r for r in rows if r.get("status") == "terminated"], _ended)
+    failed = [r for r in rows if r.get("status") not in DONE_STATUSES]
+    _list_cases("failed", failed, lambda r: str(r.get("error")))
+    return 1 if failed else 0  # a case an FMU terminated is a result, not a failure
+
+
+def _list_cases(what: str, rows: list[dict], say: Callable[[dict], str]) -> None:
+    """At most ten cases of one status on stderr, then how many more."""
+    for r in rows[:10]:
+        print(f"  {what} {r['case_id']}: {say(r)}", file=sys.stderr)
+    if len(rows) > 10:
+        print(f"  ... and {len(rows) - 10} more (see results.csv)", file=sys.stderr)
+
+
+def _ended(row: dict) -> str:
+    """How a terminated case ended, and whether its metrics window was covered."""
+    text = f"by {row.get('terminated_by')!r} at t = {row.get('t_end')} s (fmi2Terminated)"
+    if row.get("rms_deg[1]") is None and row.get("window_end") is not None:
+        text += f"; no metrics: the run ended before the metrics window's end " \
+                f"({row['window_end']} s)"
+    return text
 
 
 def _build(fmu_dir: Path) -> None:

@@ -57,9 +57,11 @@ def run_case(case: CaseSpec) -> dict[str, Any]:
     Returns
     -------
     dict
-        ``status`` (``"ok"``, ``"failed"``, or ``"interrupted"``: not saved), ``error``, the
-        metrics columns (:data:`METRIC_COLUMNS`), ``samples``, ``t_end``, ``steps``,
-        ``sim_wall_s`` (stepping time), ``limit_violations`` and ``log``.
+        ``status`` (``"ok"``; ``"terminated"``: an FMU ended the run early, FMI 2.0 section
+        4.2.3, with ``terminated_by`` and ``last_successful_time``, and the metrics only if
+        the run covered the whole metrics window; ``"failed"``; or ``"interrupted"``: not
+        saved), ``error``, the metrics columns (:data:`METRIC_COLUMNS`), ``samples``,
+        ``t_end``, ``steps``, ``sim_wall_s`` (stepping time), ``limit_violations`` and ``log``.
     """
     from runner.api import Scenario, load_scenario
     from runner.study.tracked import run_tracked
@@ -104,7 +106,12 @@ def run_case(case: CaseSpec) -> dict[str, Any]:
         step=system.step,
         fmus=fmus,
     )
-    if result.status == "ok":
+    if result.status == "terminated":  # not a failure (as for robocosim run)
+        rec.update(terminated_by=result.terminated_by,
+                   last_successful_time=result.last_successful_time)
+        if result.t_end_ns < round(window[1] * 1e9):
+            return rec  # ended before the window's end: its error over part of it is no metric
+    if result.status in ("ok", "terminated"):
         metrics = metric_columns(obs)
         if not metrics:
             rec.update(

@@ -22,9 +22,10 @@ Output folder::
     OUT/results.csv, OUT/results.parquet
 
 Resume: a case whose record exists in ``OUT/cases`` is not run again (``retry_failed``
-re-runs the failed ones). Case ids carry a hash of the case's base scenario (path and text),
-overrides, horizon, step and window, so editing the sweep file or a scenario re-runs exactly
-the cases that changed. The FMUs are not part of the hash: after rebuilding them, use a new
+re-runs the failed ones; a case an FMU terminated is a result, as deterministic as an ok
+one). Case ids carry a hash of the case's base scenario (path and text), overrides, horizon,
+step and window, so editing the sweep file or a scenario re-runs exactly the cases that
+changed. The FMUs are not part of the hash: after rebuilding them, use a new
 output folder.
 """
 
@@ -48,6 +49,10 @@ from runner.errors import InputError
 from runner.sweep.bases import unpack_ssp
 from runner.sweep.case import DEFAULT_RUNNER, METRIC_COLUMNS, RunnerRef, resolve_runner
 from runner.sweep.config import CaseSpec, SweepSpec
+
+#: Case statuses that are results, not failures: the run reached its stop time, or an FMU
+#: ended it early (FMI 2.0 section 4.2.3; ``robocosim run`` exits 0 then too).
+DONE_STATUSES = ("ok", "terminated")
 
 LEAD_COLUMNS = [
     "case_id", "index", "scenario", "sample", "grid_point", "status", "error", "wall_s",
@@ -367,9 +372,10 @@ class SweepOutcome:
     ----------
     out_dir, results_csv, results_parquet
         Where the results are.
-    total, skipped, ran, ok, failed
+    total, skipped, ran, ok, terminated, failed
         Case counts: in the sweep, already done before this run (resume), run now, and the
-        status counts over every case with a record.
+        status counts over every case with a record (``terminated``: an FMU ended the run
+        before its stop time; neither ok nor failed).
     wall_s
         Wall time of this run (s).
     records
@@ -387,11 +393,18 @@ class SweepOutcome:
     wall_s: float
     records: dict[str, dict[str, Any]] = field(default_factory=dict)
     interrupted: bool = False
+    terminated: int = 0
+
+    @property
+    def saved(self) -> int:
+        """Cases with a record."""
+        return self.ok + self.terminated + self.failed
 
     def summary(self) -> str:
-        """One line for the command."""
+        """One line for the command (``N terminated`` only when some case was)."""
+        terminated = f"{self.terminated} terminated, " if self.terminated else ""
         return (
-            f"{self.total} cases: {self.ok} ok, {self.failed} failed "
+            f"{self.total} cases: {self.ok} ok, {terminated}{self.failed} failed "
             f"({self.ran} run now, {self.skipped} already done) in {self.wall_s:.1f} s; "
             f"results {self.results_csv}"
         )
@@ -538,7 +551,8 @@ def run_sweep(
     todo = [
         c
         for c in cases
-        if c.case_id not in records or (retry_failed and records[c.case_id].get("status") != "ok")
+        if c.case_id not in records
+        or (retry_failed and records[c.case_id].get("status") not in DONE_STATUSES)
     ]
     # Sample-major order: an interrupted study has as many samples of every grid point.
     todo.sort(key=lambda c: (c.sample or 0, c.index))
@@ -579,7 +593,8 @@ def run_sweep(
         skipped=skipped,
         ran=ran,
         ok=statuses.count("ok"),
-        failed=sum(1 for s in statuses if s != "ok"),
+        terminated=statuses.count("terminated"),
+        failed=sum(1 for s in statuses if s not in DONE_STATUSES),
         wall_s=time.perf_counter() - t0,
         records=records,
         interrupted=interrupted,
@@ -672,7 +687,7 @@ def _dispatch(
             done += 1
             if bar is not None:
                 bar.update(1)
-                if row.get("status") != "ok":
+                if row.get("status") not in DONE_STATUSES:
                     bar.write(f"{case.case_id}: failed: {row.get('error')}")
             if on_result is not None:
                 on_result(row)

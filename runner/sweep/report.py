@@ -54,11 +54,21 @@ def _groups(rows: list[dict[str, Any]]) -> dict[str, list[dict[str, Any]]]:
     return {k: groups[k] for k in sorted(groups, key=order)}
 
 
+def _counts(rs: list[dict[str, Any]]) -> tuple[int, int, int]:
+    """Cases ok, terminated (an FMU ended the run early: neither ok nor failed), failed."""
+    ok = sum(1 for r in rs if r["status"] == "ok")
+    terminated = sum(1 for r in rs if r["status"] == "terminated")
+    return ok, terminated, len(rs) - ok - terminated
+
+
 def summary(rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
-    """Per scenario and joint: cases ok / failed, RMS median, 5 % / 95 % quantiles, max; MA max."""
+    """Per scenario and joint: cases ok / terminated / failed, RMS median, 5 % / 95 % quantiles,
+    max; MA max. The statistics are of the ok cases (a terminated run did not reach its stop
+    time, so it is not one of the plants the distribution describes)."""
     out = []
     for scen, rs in _groups(rows).items():
         ok = [r for r in rs if r["status"] == "ok"]
+        _, terminated, failed = _counts(rs)
         for j in JOINTS:
             rms = np.array([r[f"rms_deg[{j}]"] for r in ok], dtype=float)
             ma = np.array([r[f"ma_deg[{j}]"] for r in ok], dtype=float)
@@ -68,7 +78,8 @@ def summary(rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
                     "controller": _label(scen),
                     "joint": j,
                     "ok": len(ok),
-                    "failed": len(rs) - len(ok),
+                    "terminated": terminated,
+                    "failed": failed,
                     "rms_p05_deg": float(q[0]),
                     "rms_median_deg": float(q[1]),
                     "rms_p95_deg": float(q[2]),
@@ -81,13 +92,20 @@ def summary(rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
 
 
 def summary_markdown(table: list[dict[str, Any]]) -> str:
-    """The summary as a Markdown table."""
+    """The summary as a Markdown table (a terminated count only when some case was)."""
+    with_t = any(t.get("terminated") for t in table)
+    counts = "ok / terminated / failed" if with_t else "ok / failed"
     head = (
-        "| controller | joint | ok / failed | RMS median (deg) | RMS 5-95 % (deg) | "
+        f"| controller | joint | {counts} | RMS median (deg) | RMS 5-95 % (deg) | "
         "RMS max (deg) | MA max (deg) |\n|---|---|---|---|---|---|---|\n"
     )
+
+    def count(t: dict[str, Any]) -> str:
+        return (f"{t['ok']} / {t.get('terminated', 0)} / {t['failed']}" if with_t
+                else f"{t['ok']} / {t['failed']}")
+
     lines = [
-        f"| {t['controller']} | {t['joint']} | {t['ok']} / {t['failed']} | "
+        f"| {t['controller']} | {t['joint']} | {count(t)} | "
         f"{t['rms_median_deg']:.4g} | {t['rms_p05_deg']:.4g} - {t['rms_p95_deg']:.4g} | "
         f"{t['rms_max_deg']:.4g} | {t['ma_max_deg']:.4g} |"
         for t in table
@@ -115,10 +133,12 @@ def plot_rms(rows: list[dict[str, Any]], png: Path, title: str) -> Path:
         data, labels = [], []
         for scen, rs in groups.items():
             vals = [r[f"rms_deg[{j}]"] for r in rs if r["status"] == "ok"]
-            failed = sum(1 for r in rs if r["status"] != "ok")
+            _, terminated, failed = _counts(rs)
             data.append(vals)
             labels.append(
-                f"{_label(scen)}\n(n={len(vals)}" + (f", {failed} failed)" if failed else ")")
+                f"{_label(scen)}\n(n={len(vals)}"
+                + (f", {terminated} terminated" if terminated else "")
+                + (f", {failed} failed)" if failed else ")")
             )
         ax.boxplot(data, showfliers=False, widths=0.5)
         for i, vals in enumerate(data, start=1):
