@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import sys
+from collections.abc import Callable
 from pathlib import Path
 
 from runner import proc
@@ -59,10 +60,19 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     """Run the sweep; print a summary; 0 all ok, 1 some case failed, 2 bad input, 130 Ctrl-C."""
-    from runner.files import check_output_dir
+    from runner.files import check_output_dir, refuse_stdout
+    from runner.sweep.bases import uses_fmu_folder
     from runner.sweep.config import load_sweep
-    from runner.sweep.dispatch import SweepInterrupted, check_sweep, fmu_folder, run_sweep
+    from runner.sweep.dispatch import (
+        DONE_STATUSES,
+        SweepInterrupted,
+        check_sweep,
+        fmu_folder,
+        run_sweep,
+    )
 
+    # before any build: the folder is checked again below, once its default is known
+    refuse_stdout(args.out, "--out", "a sweep writes a folder of files", "give a folder name")
     if args.workers is not None and args.workers < 1:
         raise InputError(f"--workers {args.workers}: must be >= 1")
     if args.recycle_after is not None and args.recycle_after < 0:
@@ -70,8 +80,10 @@ def run(args: argparse.Namespace) -> int:
     if args.scheduler and args.workers is not None:
         raise InputError("--workers applies to the LocalCluster only; not with --scheduler")
     spec = load_sweep(args.sweep)
-    fmu_dir = (args.fmu_dir or fmu_folder(spec)).resolve()
-    if not args.no_build and not args.dry_run:  # a dry run checks; it builds nothing
+    # SSP systems bring their FMUs: a sweep of them only builds and copies none
+    fmu_dir = (args.fmu_dir or fmu_folder(spec)).resolve() \
+        if uses_fmu_folder(spec.scenarios) else None
+    if fmu_dir is not None and not args.no_build and not args.dry_run:  # a dry run builds nothing
         _build(fmu_dir)
     out = args.out if args.out is not None else Path("runs") / "sweeps" / spec.name
     check_output_dir(out, [args.sweep])
@@ -82,7 +94,8 @@ def run(args: argparse.Namespace) -> int:
         for c in cases:
             params = ", ".join(f"{k}={v}" for k, v in c.parameters.items())
             print(f"{c.case_id}  {params}")
-        print(f"{len(cases)} cases; FMUs from {fmu_dir}; output would go to {out}")
+        fmus = fmu_dir if fmu_dir is not None else "the SSP systems"
+        print(f"{len(cases)} cases; FMUs from {fmus}; output would go to {out}")
         return 0
     # A SIGTERM (a batch system's time limit, ``kill``) or SIGHUP stops the sweep like Ctrl-C
     # (runner.cli installs the handlers): finished cases are saved and the same command resumes.
@@ -101,20 +114,34 @@ def run(args: argparse.Namespace) -> int:
     except SweepInterrupted as exc:
         o = exc.outcome
         print(
-            f"robocosim sweep: interrupted; {o.ok + o.failed} of {o.total} cases saved in "
+            f"robocosim sweep: interrupted; {o.saved} of {o.total} cases saved in "
             f"{o.out_dir}; run the same command again to finish",
             file=sys.stderr,
         )
         return proc.stop_exit_code()
     print(outcome.summary())
-    if outcome.failed:
-        failed = [r for r in outcome.records.values() if r.get("status") != "ok"]
-        for r in failed[:10]:
-            print(f"  failed {r['case_id']}: {r.get('error')}", file=sys.stderr)
-        if len(failed) > 10:
-            print(f"  ... and {len(failed) - 10} more (see results.csv)", file=sys.stderr)
-        return 1
-    return 0
+    rows = list(outcome.records.values())
+    _list_cases("terminated", [r for r in rows if r.get("status") == "terminated"], _ended)
+    failed = [r for r in rows if r.get("status") not in DONE_STATUSES]
+    _list_cases("failed", failed, lambda r: str(r.get("error")))
+    return 1 if failed else 0  # a case an FMU terminated is a result, not a failure
+
+
+def _list_cases(what: str, rows: list[dict], say: Callable[[dict], str]) -> None:
+    """At most ten cases of one status on stderr, then how many more."""
+    for r in rows[:10]:
+        print(f"  {what} {r['case_id']}: {say(r)}", file=sys.stderr)
+    if len(rows) > 10:
+        print(f"  ... and {len(rows) - 10} more (see results.csv)", file=sys.stderr)
+
+
+def _ended(row: dict) -> str:
+    """How a terminated case ended, and whether its metrics window was covered."""
+    text = f"by {row.get('terminated_by')!r} at t = {row.get('t_end')} s (fmi2Terminated)"
+    if row.get("rms_deg[1]") is None and row.get("window_end") is not None:
+        text += f"; no metrics: the run ended before the metrics window's end " \
+                f"({row['window_end']} s)"
+    return text
 
 
 def _build(fmu_dir: Path) -> None:

@@ -15,15 +15,17 @@ Output folder::
 
     OUT/sweep.toml          copy of the sweep file
     OUT/fmus/*.fmu          the FMUs every case uses (copied once; kept on resume)
+    OUT/ssp/<name>-<hash>/  each .ssp base scenario, unpacked once; its cases load its SSD
     OUT/cases.json          the expanded cases (id, scenario, overrides)
     OUT/cases/<id>.json     one record per finished case: the resume state
     OUT/logs/<id>.mcap      one log per case
     OUT/results.csv, OUT/results.parquet
 
 Resume: a case whose record exists in ``OUT/cases`` is not run again (``retry_failed``
-re-runs the failed ones). Case ids carry a hash of the case's base scenario (path and text),
-overrides, horizon, step and window, so editing the sweep file or a scenario re-runs exactly
-the cases that changed. The FMUs are not part of the hash: after rebuilding them, use a new
+re-runs the failed ones; a case an FMU terminated is a result, as deterministic as an ok
+one). Case ids carry a hash of the case's base scenario (path and text), overrides, horizon,
+step and window, so editing the sweep file or a scenario re-runs exactly the cases that
+changed. The FMUs are not part of the hash: after rebuilding them, use a new
 output folder.
 """
 
@@ -44,8 +46,13 @@ from pathlib import Path
 from typing import Any
 
 from runner.errors import InputError
+from runner.sweep.bases import unpack_ssp
 from runner.sweep.case import DEFAULT_RUNNER, METRIC_COLUMNS, RunnerRef, resolve_runner
 from runner.sweep.config import CaseSpec, SweepSpec
+
+#: Case statuses that are results, not failures: the run reached its stop time, or an FMU
+#: ended it early (FMI 2.0 section 4.2.3; ``robocosim run`` exits 0 then too).
+DONE_STATUSES = ("ok", "terminated")
 
 LEAD_COLUMNS = [
     "case_id", "index", "scenario", "sample", "grid_point", "status", "error", "wall_s",
@@ -111,19 +118,21 @@ def execute_case(case: CaseSpec, runner: RunnerRef, recycle_after: int) -> dict[
 def fmu_folder(spec: SweepSpec) -> Path:
     """The folder where the sweep's bare FMU names are found (and built before dispatch).
 
-    ``[sweep] fmu_dir``, else ``$ROBOCOSIM_FMU_DIR``, else the first scenario's rule
-    (``[simulation] fmu_dir``, default ``../build/fmus`` next to the scenario).
+    ``[sweep] fmu_dir``, else ``$ROBOCOSIM_FMU_DIR``, else the first TOML scenario's rule
+    (``[simulation] fmu_dir``, default ``../build/fmus`` next to the scenario). A sweep of SSP
+    systems only needs none (:func:`runner.sweep.bases.uses_fmu_folder`): their FMUs are theirs.
     """
-    from runner.system.scenario import DEFAULT_FMU_DIR, FMU_DIR_ENV, load_scenario
+    from runner.system.scenario import DEFAULT_FMU_DIR, FMU_DIR_ENV, is_ssp, load_scenario
 
     if spec.fmu_dir is not None:
         return spec.fmu_dir
     if os.environ.get(FMU_DIR_ENV):
         return Path(os.environ[FMU_DIR_ENV]).resolve()
-    sc = load_scenario(spec.scenarios[0])
+    first = next((s for s in spec.scenarios if not is_ssp(s)), spec.scenarios[0])
+    sc = load_scenario(first)
     sim = sc.data.get("simulation", {})
     rel = sim.get("fmu_dir", DEFAULT_FMU_DIR) if isinstance(sim, dict) else DEFAULT_FMU_DIR
-    return (spec.scenarios[0].parent / str(rel)).resolve()
+    return (first.parent / str(rel)).resolve()
 
 
 def snapshot_fmus(fmu_dir: Path, out: Path) -> Path:
@@ -363,9 +372,10 @@ class SweepOutcome:
     ----------
     out_dir, results_csv, results_parquet
         Where the results are.
-    total, skipped, ran, ok, failed
+    total, skipped, ran, ok, terminated, failed
         Case counts: in the sweep, already done before this run (resume), run now, and the
-        status counts over every case with a record.
+        status counts over every case with a record (``terminated``: an FMU ended the run
+        before its stop time; neither ok nor failed).
     wall_s
         Wall time of this run (s).
     records
@@ -383,11 +393,18 @@ class SweepOutcome:
     wall_s: float
     records: dict[str, dict[str, Any]] = field(default_factory=dict)
     interrupted: bool = False
+    terminated: int = 0
+
+    @property
+    def saved(self) -> int:
+        """Cases with a record."""
+        return self.ok + self.terminated + self.failed
 
     def summary(self) -> str:
-        """One line for the command."""
+        """One line for the command (``N terminated`` only when some case was)."""
+        terminated = f"{self.terminated} terminated, " if self.terminated else ""
         return (
-            f"{self.total} cases: {self.ok} ok, {self.failed} failed "
+            f"{self.total} cases: {self.ok} ok, {terminated}{self.failed} failed "
             f"({self.ran} run now, {self.skipped} already done) in {self.wall_s:.1f} s; "
             f"results {self.results_csv}"
         )
@@ -521,6 +538,8 @@ def run_sweep(
         spec.fmu_dir = fmu_dir
     nominals = check_sweep(spec, fmu_dir) if check else {}
     cases = spec.cases(out, nominals)
+    for archive, ssd in sorted({(c.scenario, c.load_from) for c in cases if c.load_from}):
+        unpack_ssp(Path(archive), Path(ssd))  # before dispatch: every case loads this copy
     store = ResultStore(out)
     (out / "sweep.toml").write_text(spec.text, encoding="utf-8")
     (out / "cases.json").write_text(
@@ -532,7 +551,8 @@ def run_sweep(
     todo = [
         c
         for c in cases
-        if c.case_id not in records or (retry_failed and records[c.case_id].get("status") != "ok")
+        if c.case_id not in records
+        or (retry_failed and records[c.case_id].get("status") not in DONE_STATUSES)
     ]
     # Sample-major order: an interrupted study has as many samples of every grid point.
     todo.sort(key=lambda c: (c.sample or 0, c.index))
@@ -573,7 +593,8 @@ def run_sweep(
         skipped=skipped,
         ran=ran,
         ok=statuses.count("ok"),
-        failed=sum(1 for s in statuses if s != "ok"),
+        terminated=statuses.count("terminated"),
+        failed=sum(1 for s in statuses if s not in DONE_STATUSES),
         wall_s=time.perf_counter() - t0,
         records=records,
         interrupted=interrupted,
@@ -666,7 +687,7 @@ def _dispatch(
             done += 1
             if bar is not None:
                 bar.update(1)
-                if row.get("status") != "ok":
+                if row.get("status") not in DONE_STATUSES:
                     bar.write(f"{case.case_id}: failed: {row.get('error')}")
             if on_result is not None:
                 on_result(row)
